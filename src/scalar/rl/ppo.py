@@ -1,0 +1,114 @@
+"""GAE and the clipped PPO loss: small pure functions (tested against references)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Batch(NamedTuple):
+    """One flattened slice of rollout data for the PPO loss."""
+
+    obs: jnp.ndarray  # (B, obs_dim)
+    actions: jnp.ndarray  # (B,)
+    log_probs: jnp.ndarray  # (B,) behaviour log-probabilities
+    values: jnp.ndarray  # (B,) behaviour values
+    advantages: jnp.ndarray  # (B,)
+    targets: jnp.ndarray  # (B,) value targets (advantages + values)
+
+
+class LossInfo(NamedTuple):
+    total: jnp.ndarray
+    policy: jnp.ndarray
+    value: jnp.ndarray
+    entropy: jnp.ndarray
+    approx_kl: jnp.ndarray
+    clip_frac: jnp.ndarray
+
+
+def compute_gae(
+    rewards: jnp.ndarray,
+    values: jnp.ndarray,
+    dones: jnp.ndarray,
+    last_value: jnp.ndarray,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Generalised advantage estimates over a (T, ...) rollout.
+
+    ``dones[t]`` marks that the episode ended with step t, so step t does not
+    bootstrap from ``values[t + 1]`` (which belongs to a new episode).
+    Returns (advantages, targets), each shaped like ``rewards``.
+    """
+    next_values = jnp.concatenate([values[1:], last_value[None]], axis=0)
+    not_done = 1.0 - dones.astype(jnp.float32)
+    deltas = rewards + gamma * next_values * not_done - values
+
+    def backward(carry, inputs):
+        delta, mask = inputs
+        carry = delta + gamma * gae_lambda * mask * carry
+        return carry, carry
+
+    _, advantages = jax.lax.scan(
+        backward, jnp.zeros_like(last_value), (deltas, not_done), reverse=True
+    )
+    return advantages, advantages + values
+
+
+def categorical_log_prob(logits: jnp.ndarray, actions: jnp.ndarray) -> jnp.ndarray:
+    log_p = jax.nn.log_softmax(logits)
+    return jnp.take_along_axis(log_p, actions[..., None], axis=-1)[..., 0]
+
+
+def categorical_entropy(logits: jnp.ndarray) -> jnp.ndarray:
+    log_p = jax.nn.log_softmax(logits)
+    return -(jnp.exp(log_p) * log_p).sum(-1)
+
+
+def ppo_loss(
+    logits: jnp.ndarray,
+    values: jnp.ndarray,
+    batch: Batch,
+    clip_eps: float,
+    vf_coef: float,
+    ent_coef: float,
+    weights: jnp.ndarray | None = None,
+) -> tuple[jnp.ndarray, LossInfo]:
+    """Clipped PPO objective with a clipped value loss and an entropy bonus.
+
+    Advantages are normalised over the (weighted) minibatch. ``weights`` (B,)
+    lets callers mask samples out; None means all ones.
+    """
+    w = jnp.ones_like(batch.advantages) if weights is None else weights
+    count = jnp.maximum(w.sum(), 1.0)
+
+    def mean(x):
+        return (x * w).sum() / count
+
+    adv_mean = mean(batch.advantages)
+    adv_std = jnp.sqrt(mean((batch.advantages - adv_mean) ** 2))
+    adv = (batch.advantages - adv_mean) / (adv_std + 1e-8)
+
+    log_prob = categorical_log_prob(logits, batch.actions)
+    log_ratio = log_prob - batch.log_probs
+    ratio = jnp.exp(log_ratio)
+    pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - clip_eps, 1 + clip_eps) * adv)
+    policy_loss = mean(pg)
+
+    v_clipped = batch.values + jnp.clip(values - batch.values, -clip_eps, clip_eps)
+    v_loss = jnp.maximum((values - batch.targets) ** 2, (v_clipped - batch.targets) ** 2)
+    value_loss = 0.5 * mean(v_loss)
+
+    entropy = mean(categorical_entropy(logits))
+    total = policy_loss + vf_coef * value_loss - ent_coef * entropy
+    info = LossInfo(
+        total=total,
+        policy=policy_loss,
+        value=value_loss,
+        entropy=entropy,
+        approx_kl=mean((ratio - 1) - log_ratio),
+        clip_frac=mean((jnp.abs(ratio - 1) > clip_eps).astype(jnp.float32)),
+    )
+    return total, info
