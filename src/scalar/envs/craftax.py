@@ -124,7 +124,9 @@ class CraftaxEnv:
         pos = state.player_position
         if self.classic:
             cells = window_cells(state.map, pos, cfg.radius, OUT_OF_BOUNDS)
-            blocks, bfound = nearest_of_types(cells, self.num_block_types, cfg.radius, cfg.k_nearest)
+            blocks, bfound = nearest_of_types(
+                cells, self.num_block_types, cfg.radius, cfg.k_nearest
+            )
             mob_sets = [state.zombies, state.cows, state.skeletons, state.arrows]
             mobs = [(m.position, m.mask) for m in mob_sets]
         else:

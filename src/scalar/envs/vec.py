@@ -80,6 +80,14 @@ class VecEnv:
         self.num_envs = num_envs
         self.num_resets = max(1, num_envs // reset_ratio)
 
+    @property
+    def obs_dim(self) -> int:
+        return self.env.obs_dim
+
+    @property
+    def num_actions(self) -> int:
+        return self.env.num_actions
+
     def __hash__(self) -> int:
         return hash((self.env, self.num_envs, self.num_resets))
 
@@ -111,9 +119,7 @@ class VecEnv:
         """Advance all envs one step; finished envs restart in fresh worlds."""
         step_key, reset_key = jax.random.split(key)
         keys = jax.random.split(step_key, self.num_envs)
-        base_obs, stepped, reward, done = jax.vmap(self.env.step)(
-            keys, vstate.env_state, actions
-        )
+        base_obs, stepped, reward, done = jax.vmap(self.env.step)(keys, vstate.env_state, actions)
         seen = jax.vmap(self.env.observe)(base_obs, stepped)
         ep_return = vstate.episode_return + reward
         ep_length = vstate.episode_length + 1

@@ -80,17 +80,33 @@ def sample_action(key, logits):
 
 
 class PPOLearner:
-    """PPO-FC on a batched Craftax env. ``trace_count`` counts compilations of update."""
+    """PPO-FC on a batched env. ``trace_count`` counts compilations of ``update``.
 
-    def __init__(self, env: CraftaxEnv, config: PPOConfig, total_frames: int):
-        self.env = env
+    ``vec`` defaults to our Craftax VecEnv; any object with the same ``reset``/``step``
+    contract, ``num_envs``, ``obs_dim`` and ``num_actions`` works (tests use tiny
+    probe environments whose right answer is known).
+    """
+
+    def __init__(
+        self,
+        env: CraftaxEnv | None,
+        config: PPOConfig,
+        total_frames: int,
+        vec: VecEnv | None = None,
+    ):
         self.config = config
         self.derived: Derived = derive(config, total_frames)
-        self.vec = VecEnv(env, config.num_envs, config.reset_ratio)
+        if vec is None:
+            if env is None:
+                raise ValueError("give an env or a vec env")
+            vec = VecEnv(env, config.num_envs, config.reset_ratio)
+        if vec.num_envs != config.num_envs:
+            raise ValueError(f"vec env has {vec.num_envs} envs, config says {config.num_envs}")
+        self.vec = vec
         self.network_config = NetworkConfig(
             kind="ppo_fc",
-            obs_dim=env.obs_dim,
-            num_actions=env.num_actions,
+            obs_dim=vec.obs_dim,
+            num_actions=vec.num_actions,
             hidden=config.hidden,
             depth=config.depth,
         )
@@ -103,7 +119,7 @@ class PPOLearner:
 
     def init(self, key: jax.Array) -> LearnerState:
         net_key, env_key, key = jax.random.split(key, 3)
-        params = self.network.init(net_key, jnp.zeros((1, self.env.obs_dim)))
+        params = self.network.init(net_key, jnp.zeros((1, self.vec.obs_dim)))
         return LearnerState(
             params=params,
             opt_state=self.tx.init(params),

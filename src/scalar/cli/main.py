@@ -1,0 +1,204 @@
+"""The ``scalar`` command: thin typer wrappers over scalar.experiments."""
+
+from __future__ import annotations
+
+import json
+import sys
+from datetime import datetime
+from pathlib import Path
+from typing import NoReturn
+
+import typer
+from rich.console import Console
+
+from scalar.symbolic.registry import ENV_NAMES
+
+app = typer.Typer(
+    help="SCALAR: LLM-proposed, RL-trained, composable skills for Craftax.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+baseline_app = typer.Typer(help="Train a baseline agent.", no_args_is_help=True)
+app.add_typer(baseline_app, name="baseline")
+
+console = Console(stderr=True)
+
+
+def fail(message: str) -> NoReturn:
+    """One clear line on stderr, exit code 2."""
+    console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+def check_env(env: str) -> str:
+    if env not in ENV_NAMES:
+        fail(f"unknown env {env!r}; choose one of {', '.join(ENV_NAMES)}")
+    return env
+
+
+def _default_out(kind: str, env: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{kind}-{env}-{stamp}"
+
+
+@baseline_app.command("ppo-fc")
+def baseline_ppo_fc(
+    env: str = typer.Option("classic", help="classic (Craftax-Classic) or craftax."),
+    frames: int = typer.Option(2_000_000, help="Environment frames to train for."),
+    preset: str = typer.Option("cpu", help="Hyperparameter preset: cpu or paper."),
+    num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
+    hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
+    seed: int = typer.Option(0, help="Random seed."),
+    out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
+    checkpoint_every: int = typer.Option(50, help="Updates between checkpoints."),
+    wandb: str | None = typer.Option(None, help="Also log to this wandb project."),
+) -> None:
+    """Train the PPO-FC baseline (paper Appendix D.3.1) on Craftax's all-achievement reward."""
+    check_env(env)
+    if frames <= 0:
+        fail(f"--frames must be > 0, got {frames}")
+    if num_envs is not None and num_envs <= 0:
+        fail(f"--num-envs must be > 0, got {num_envs}")
+    from scalar import jaxcache
+    from scalar.cli.progress import TrainProgress
+    from scalar.envs.craftax import EnvConfig
+    from scalar.experiments.baseline import BaselineRunConfig, train_baseline
+    from scalar.experiments.rundir import RunDir, RunDirError
+    from scalar.experiments.sinks import JsonlSink, TensorBoardSink, WandbSink
+    from scalar.rl.config import derive
+    from scalar.rl.config import preset as make_preset
+
+    try:
+        ppo = make_preset(preset, num_envs=num_envs, hidden=hidden)
+        derive(ppo, frames)
+    except ValueError as err:
+        fail(str(err))
+    cfg = BaselineRunConfig(
+        "ppo_fc", EnvConfig(name=env), ppo, frames, seed, checkpoint_every=checkpoint_every
+    )
+    out = out or _default_out("ppo_fc", env)
+    try:
+        run = RunDir.create(out, cfg.to_dict())
+    except RunDirError as err:
+        fail(str(err))
+    jaxcache.enable()
+    sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
+    if wandb:
+        sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
+    console.print(f"run directory: [bold]{run.path}[/]")
+    progress = TrainProgress(cfg.to_dict()["derived"]["total_frames"], console)
+    try:
+        with progress:
+            train_baseline(cfg, run, sinks, progress.update)
+    except KeyboardInterrupt:
+        console.print(f"interrupted; checkpoint saved in {run.path}")
+        raise typer.Exit(130) from None
+    finally:
+        for sink in sinks:
+            sink.close()
+    console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
+
+
+@app.command("eval")
+def eval_cmd(
+    run_dir: Path | None = typer.Argument(None, help="A finished run directory."),
+    episodes: int = typer.Option(256, help="Fresh episodes to run to their end."),
+    seed: int = typer.Option(12345, help="Evaluation seed (worlds differ from training)."),
+    max_steps: int | None = typer.Option(None, help="Cap episode length (default: the game's)."),
+    random_policy: bool = typer.Option(
+        False, "--random", help="Evaluate a uniform-random policy instead (needs --env)."
+    ),
+    env: str = typer.Option("classic", help="Env for --random."),
+    out: Path | None = typer.Option(
+        None, help="Where to write the JSON (default RUN_DIR/eval.json)."
+    ),
+) -> None:
+    """Evaluate a saved policy: per-achievement success rate (with SE) and episode length."""
+    if episodes < 1:
+        fail(f"--episodes must be >= 1, got {episodes}")
+    if max_steps is not None and max_steps < 1:
+        fail(f"--max-steps must be >= 1, got {max_steps}")
+    from scalar import jaxcache
+    from scalar.cli.progress import EvalProgress, print_eval_table
+    from scalar.envs.craftax import EnvConfig
+    from scalar.experiments import evaluate as ev
+    from scalar.experiments.rundir import RunDir, RunDirError, write_json_atomic
+    from scalar.rl.checkpoint import CheckpointError, load_policy
+
+    if random_policy:
+        check_env(env)
+        env_cfg = EnvConfig(name=env)
+        from scalar.envs.craftax import CraftaxEnv
+
+        policy = ev.random_policy(CraftaxEnv(env_cfg).num_actions)
+        name = "random"
+    else:
+        if run_dir is None:
+            fail("give a RUN_DIR to evaluate, or --random --env ENV")
+        try:
+            ckpt = RunDir.open(run_dir).require_finished()
+            network, env_cfg, params, meta = load_policy(ckpt)
+        except (RunDirError, CheckpointError) as err:
+            fail(str(err))
+        policy = ev.network_policy(network, params)
+        name = f"{meta.get('algo', network.kind)}@{meta.get('frames', '?')}"
+    jaxcache.enable()
+    with EvalProgress(episodes, console) as bar:
+        result = ev.evaluate(env_cfg, policy, name, episodes, seed, max_steps, progress=bar.update)
+    print_eval_table(result)
+    target = out or (run_dir / "eval.json" if run_dir and not random_policy else None)
+    if target:
+        write_json_atomic(Path(target), result.to_dict())
+        console.print(f"wrote {target}")
+    else:
+        sys.stdout.write(json.dumps(result.to_dict()) + "\n")
+
+
+@app.command("bench")
+def bench_cmd(
+    env: str = typer.Option("classic", help="classic or craftax."),
+    num_envs: list[int] = typer.Option([1024], help="Env counts (repeat the flag for several)."),
+    hidden: int = typer.Option(512, help="PPO-FC layer width."),
+    steps: int = typer.Option(32, help="Steps per timed call."),
+    rounds: int = typer.Option(5, help="Timed rounds (median reported)."),
+    no_ppo: bool = typer.Option(False, help="Skip the PPO-FC training variant."),
+    out: Path | None = typer.Option(None, help="Also write results as JSON."),
+) -> None:
+    """Steps per second of raw Craftax, our wrapped env and PPO-FC training; prints ratios."""
+    check_env(env)
+    if any(n <= 0 for n in num_envs) or steps <= 0 or rounds <= 0 or hidden <= 0:
+        fail("--num-envs, --steps, --rounds and --hidden must be > 0")
+    from scalar import jaxcache
+    from scalar.cli.progress import print_bench
+    from scalar.experiments.bench import run_bench
+
+    jaxcache.enable()
+    results = []
+    for n in num_envs:
+        console.print(f"[bold]{env}[/], {n} envs, width {hidden}")
+        res = run_bench(env, n, hidden, steps, rounds, not no_ppo, log=console.print)
+        print_bench(res)
+        results.append(res.to_dict())
+    if out:
+        out.write_text(json.dumps(results, indent=2))
+
+
+def _register_optional() -> None:
+    """Commands that live in other modules (skills/planner)."""
+    try:
+        from scalar.cli.skills_cli import register
+    except ImportError:  # pragma: no cover - until the skills layer lands
+        return
+    register(app)
+
+
+_register_optional()
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""Rich progress bars and tables for the CLI (presentation only)."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+from scalar.experiments.baseline import leading_achievements
+
+
+class TrainProgress:
+    """Frames, SPS, ETA and the leading achievement rates of a training run."""
+
+    def __init__(self, total_frames: int, console: Console):
+        self.progress = Progress(
+            TextColumn("[bold]train"),
+            BarColumn(),
+            TextColumn("{task.completed:,.0f}/{task.total:,.0f} frames"),
+            TextColumn("{task.fields[sps]:>8,.0f} SPS"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[info]}"),
+            console=console,
+            transient=False,
+        )
+        self.task = self.progress.add_task("train", total=total_frames, sps=0.0, info="compiling…")
+
+    def __enter__(self) -> TrainProgress:
+        self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.progress.__exit__(*exc)
+
+    def update(self, record: dict) -> None:
+        top = leading_achievements(record, 3)
+        info = " ".join(f"{k}={v:.0%}" for k, v in top) if top else ""
+        ret = record.get("return_mean")
+        if ret is not None:
+            info = f"R={ret:.2f} {info}"
+        self.progress.update(
+            self.task, completed=record["frames"], sps=record.get("sps", 0.0), info=info
+        )
+
+
+class EvalProgress:
+    def __init__(self, episodes: int, console: Console):
+        self.progress = Progress(
+            TextColumn("[bold]eval"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("episodes, {task.fields[steps]:,} steps"),
+            TimeElapsedColumn(),
+            console=console,
+        )
+        self.task = self.progress.add_task("eval", total=episodes, steps=0)
+
+    def __enter__(self) -> EvalProgress:
+        self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.progress.__exit__(*exc)
+
+    def update(self, done: int, total: int, steps: int) -> None:
+        self.progress.update(self.task, completed=done, steps=steps)
+
+
+def print_eval_table(result, console: Console | None = None) -> None:
+    console = console or Console()
+    table = Table(title=f"{result.policy} on {result.env}: {result.episodes} episodes")
+    table.add_column("achievement")
+    table.add_column("success", justify="right")
+    table.add_column("± se", justify="right")
+    for name, stat in sorted(result.achievements.items(), key=lambda kv: -kv[1]["rate"]):
+        table.add_row(name, f"{stat['rate']:.1%}", f"{stat['se']:.1%}")
+    console.print(table)
+    console.print(
+        f"episode length {result.length_mean:.1f} ± {result.length_se:.1f}, "
+        f"return {result.return_mean:.2f}, truncated {result.truncated}"
+    )
+
+
+def print_bench(result, console: Console | None = None) -> None:
+    console = console or Console()
+    table = Table(title=f"{result.env}, {result.num_envs} envs, width {result.hidden}")
+    table.add_column("variant")
+    table.add_column("steps/s", justify="right")
+    for name, sps in result.sps.items():
+        table.add_row(name, f"{sps:,.0f}")
+    for name, ratio in result.ratios.items():
+        table.add_row(f"[italic]{name}[/]", f"{ratio:.3f}")
+    console.print(table)

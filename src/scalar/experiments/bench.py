@@ -1,0 +1,152 @@
+"""Throughput benchmark: raw Craftax vs our wrapped env vs PPO-FC training, one process.
+
+Each variant is compiled first, then the variants are timed in interleaved rounds
+and the median steps-per-second is reported, so that ratios compare like with like
+on the same machine at the same moment.
+
+Variants (all at the same number of envs):
+  raw         vmapped Craftax ``step_env``, no resets
+  raw_reset   raw plus optimistic resets (the Craftax_Baselines way of driving it)
+  wrapped     our VecEnv: optimistic resets + symbolic z + nearest-instance offsets
+  ppo         one full PPO-FC update (rollout + GAE + epochs), frames per second
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+
+from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.envs.vec import VecEnv, merge_resets
+from scalar.rl.config import PPOConfig
+from scalar.rl.learner import PPOLearner
+
+
+@dataclass
+class BenchResult:
+    env: str
+    num_envs: int
+    hidden: int
+    steps: int
+    sps: dict[str, float]
+
+    @property
+    def ratios(self) -> dict[str, float]:
+        s = self.sps
+        out = {}
+        if "wrapped" in s:
+            out["wrapped/raw_reset"] = s["wrapped"] / s["raw_reset"]
+            out["wrapped/raw"] = s["wrapped"] / s["raw"]
+        if "ppo" in s:
+            out["ppo/raw_reset"] = s["ppo"] / s["raw_reset"]
+            out["ppo/raw"] = s["ppo"] / s["raw"]
+        return out
+
+    def to_dict(self) -> dict:
+        return {
+            "env": self.env,
+            "num_envs": self.num_envs,
+            "hidden": self.hidden,
+            "steps_per_call": self.steps,
+            "sps": self.sps,
+            "ratios": self.ratios,
+            "device": jax.devices()[0].device_kind,
+        }
+
+
+def _env_runner(env: CraftaxEnv, vec: VecEnv, steps: int, kind: str):
+    n = vec.num_envs
+
+    def raw(key, state, actions):
+        obs, state, reward, done = jax.vmap(env.step)(jax.random.split(key, n), state, actions)
+        return state, (obs.sum() + reward.sum(), done)
+
+    def raw_reset(key, state, actions):
+        k1, k2 = jax.random.split(key)
+        obs, state, reward, done = jax.vmap(env.step)(jax.random.split(k1, n), state, actions)
+        pool_obs, pool = jax.vmap(env.reset)(jax.random.split(k2, vec.num_resets))
+        pool = jax.tree.map(lambda x: jax.lax.convert_element_type(x, x.dtype), pool)
+        state, obs = merge_resets(done, (state, obs), (pool, pool_obs), vec.num_resets)
+        return state, (obs.sum() + reward.sum(), done)
+
+    def wrapped(key, vstate, actions):
+        vstate, info = vec.step(key, vstate, actions)
+        return vstate, (vstate.obs.sum() + info.reward.sum(), info.done)
+
+    step_fn = {"raw": raw, "raw_reset": raw_reset, "wrapped": wrapped}[kind]
+
+    @jax.jit
+    def run(state, key):
+        def body(state, k):
+            ka, ks = jax.random.split(k)
+            actions = jax.random.randint(ka, (n,), 0, env.num_actions)
+            state, out = step_fn(ks, state, actions)
+            return state, out[0]
+
+        state, out = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return state, out.sum()
+
+    return run
+
+
+def run_bench(
+    env_name: str = "classic",
+    num_envs: int = 1024,
+    hidden: int = 512,
+    steps: int = 32,
+    rounds: int = 5,
+    include_ppo: bool = True,
+    log: Callable[[str], None] = lambda _: None,
+) -> BenchResult:
+    """Measure the four variants at one env count; see the module docstring."""
+    env = CraftaxEnv(EnvConfig(name=env_name))
+    vec = VecEnv(env, num_envs)
+    key = jax.random.PRNGKey(0)
+    vstate = vec.reset(key)
+    states = {"raw": vstate.env_state, "raw_reset": vstate.env_state, "wrapped": vstate}
+    runners = {k: _env_runner(env, vec, steps, k) for k in states}
+    timed: dict[str, Callable[[], int]] = {}
+
+    for kind, runner in runners.items():
+
+        def call(kind=kind, runner=runner):
+            nonlocal key
+            key, sub = jax.random.split(key)
+            states[kind], out = runner(states[kind], sub)
+            jax.block_until_ready(out)
+            return steps * num_envs
+
+        timed[kind] = call
+
+    if include_ppo:
+        ppo_cfg = PPOConfig(num_envs=num_envs, num_steps=steps, hidden=hidden)
+        learner = PPOLearner(env, ppo_cfg, total_frames=10**12)
+        lstate = learner.init(key)
+
+        def call_ppo():
+            nonlocal lstate
+            lstate, metrics = learner.update(lstate)
+            jax.block_until_ready(metrics)
+            return learner.derived.frames_per_update
+
+        timed["ppo"] = call_ppo
+
+    for kind, fn in timed.items():
+        t0 = time.perf_counter()
+        fn()
+        log(f"compiled {kind} in {time.perf_counter() - t0:.1f}s")
+    samples: dict[str, list[float]] = {k: [] for k in timed}
+    for r in range(rounds):
+        for kind, fn in timed.items():
+            t0 = time.perf_counter()
+            frames = fn()
+            samples[kind].append(frames / (time.perf_counter() - t0))
+        log(
+            f"round {r + 1}/{rounds}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in samples.items())
+        )
+    sps = {k: statistics.median(v) for k, v in samples.items()}
+    return BenchResult(env_name, num_envs, hidden, steps, sps)

@@ -1,0 +1,84 @@
+"""End to end through the CLI on real Craftax, with tiny sizes."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from scalar.cli.main import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "ppo"
+    args = ["baseline", "ppo-fc", "--env", "classic", "--frames", "1024", "--num-envs", "8",
+            "--hidden", "32", "--checkpoint-every", "1", "--out", str(out)]  # fmt: skip
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_baseline_writes_a_complete_run(tiny_run):
+    status = json.loads((tiny_run / "status.json").read_text())
+    assert status["state"] == "finished" and status["frames"] == 1024
+    assert status["compilations"] == 1  # retrace guard: the update compiled once
+    config = json.loads((tiny_run / "config.json").read_text())
+    assert config["ppo"]["num_envs"] == 8 and config["derived"]["num_updates"] == 2
+    records = [json.loads(x) for x in (tiny_run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["frames"] for r in records] == [512, 1024]
+    assert all(r["sps"] > 0 and "loss" in r for r in records)
+    assert sorted(p.name for p in (tiny_run / "checkpoints").iterdir()) == ["00000001", "00000002"]
+    assert any((tiny_run / "tb").iterdir())
+
+
+def test_eval_writes_rates_with_standard_errors(tiny_run):
+    result = runner.invoke(app, ["eval", str(tiny_run), "--episodes", "4", "--max-steps", "50"])
+    assert result.exit_code == 0, result.output
+    data = json.loads((tiny_run / "eval.json").read_text())
+    assert data["episodes"] == 4 and 0 < data["length_mean"] <= 50
+    assert set(data["achievements"]["collect_wood"]) == {"rate", "se"}
+    assert len(data["achievements"]) == 22
+
+
+def test_eval_random_policy_prints_json():
+    result = runner.invoke(app, ["eval", "--random", "--episodes", "3", "--max-steps", "20"])
+    assert result.exit_code == 0, result.output
+    assert '"policy": "random"' in result.output
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["baseline", "ppo-fc", "--env", "minecraft"], "unknown env 'minecraft'"),
+        (["baseline", "ppo-fc", "--frames", "0"], "--frames must be > 0"),
+        (["baseline", "ppo-fc", "--frames", "-5"], "--frames must be > 0"),
+        (["baseline", "ppo-fc", "--preset", "huge"], "unknown preset 'huge'"),
+        (["eval", "/nonexistent/run"], "not a run directory"),
+        (["eval", "--episodes", "0", "x"], "--episodes must be >= 1"),
+        (["bench", "--env", "nope"], "unknown env 'nope'"),
+    ],
+)
+def test_bad_input_is_one_clear_line_and_exit_2(args, message):
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    assert message in result.output
+    assert len([line for line in result.output.splitlines() if line.strip()]) == 1
+
+
+def test_eval_refuses_an_unfinished_run_and_keeps_it(tiny_run, tmp_path):
+    run = tmp_path / "half"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    (run / "status.json").write_text('{"state": "running"}')
+    result = runner.invoke(app, ["eval", str(run)])
+    assert result.exit_code == 2 and "not a finished run" in result.output
+    assert sorted(p.name for p in run.iterdir()) == ["config.json", "status.json"]
+
+
+def test_baseline_refuses_to_overwrite_a_run(tiny_run):
+    before = (tiny_run / "config.json").read_text()
+    result = runner.invoke(app, ["baseline", "ppo-fc", "--frames", "10", "--out", str(tiny_run)])
+    assert result.exit_code == 2 and "not empty" in result.output
+    assert (tiny_run / "config.json").read_text() == before
