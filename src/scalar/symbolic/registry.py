@@ -15,7 +15,10 @@ from dataclasses import dataclass
 from functools import cache
 
 INVENTORY_CAP = 9
-"""Craftax caps every countable inventory item at 9."""
+"""Craftax-Classic caps every countable inventory item at 9."""
+
+CRAFTAX_INVENTORY_CAP = 99
+"""Craftax (full) clips countable items at 99 (``clip_inventory_and_intrinsics``)."""
 
 UNSEEN_OFFSET = 30
 """Offset (dx, dy) reported for a block type that is not within the search radius."""
@@ -184,7 +187,7 @@ def _craftax(achievements: tuple[tuple[str, int], ...]) -> FactorRegistry:
     b = _Builder()
     for item in CRAFTAX_INVENTORY:
         tier = CRAFTAX_TIERED.get(item)
-        b.add(item, "inventory", binary=tier == 1, cap=tier if tier else INVENTORY_CAP)
+        b.add(item, "inventory", binary=tier == 1, cap=tier if tier else CRAFTAX_INVENTORY_CAP)
     for ach, _ in achievements:
         b.add(f"achievement:{ach}", "achievement", binary=True, cap=1)
     for name in ("health", "food", "drink", "energy", "mana"):

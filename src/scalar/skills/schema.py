@@ -1,0 +1,216 @@
+"""Pydantic models of skill specs and knowledge bases (the JSON of the paper's prompts).
+
+A skill is the Phase 1-2 JSON of Appendix E (``skill_name``, ``description``,
+``gain``, ``requirements``, ``consumption``, ``ephemeral``) plus two optional
+fields that make its termination and reward data instead of generated code
+(``termination``, ``reward``). Count expressions are parsed by
+:mod:`scalar.skills.expressions`; factor names are checked against the env's
+registry by :mod:`scalar.skills.kb`, because that needs the env.
+
+Semantics of a count n (the skill's parameter, e.g. Get Wood(n)):
+requirements(n) must hold before the skill runs, consumption(n) is used up,
+and each gain key ends at least at gain(n) -- so Get Wood(5) means "until the
+inventory holds 5 wood", as the paper's Phase 3b termination does.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    PlainValidator,
+    StrictBool,
+    StrictStr,
+    WithJsonSchema,
+    field_validator,
+)
+
+from scalar.skills.expressions import (
+    EXPRESSION_PATTERN,
+    MAX_EXPRESSION_LENGTH,
+    CountExpr,
+    parse_count_expr,
+)
+
+SCHEMA_VERSION = 1
+"""Version of the KB file format written by this code."""
+
+MAX_CONJUNCTS = 4
+"""Most termination conditions one skill may have (a fixed width of the SkillTable)."""
+
+MAX_DENSE_COEFFICIENT = 0.01
+"""Phase 3a: the dense shaping factor is scaled by a coefficient of at most 0.01."""
+
+DEFAULT_HEALTH_PENALTY = 0.1
+"""Reward subtracted per point of health lost, unless a skill sets its own."""
+
+TERMINATION_SPARSE = "termination"
+"""``reward.sparse`` value meaning: reward 1 on the step the termination first holds."""
+
+GAIN_TYPES = ("inventory", "achievement", "intrinsic", "level", "attribute")
+"""Factor kinds a skill may gain or require (``closest:`` distances are not counts)."""
+
+GainType = Literal["inventory", "achievement", "intrinsic", "level", "attribute"]
+
+CountExpression = Annotated[
+    CountExpr,
+    PlainValidator(parse_count_expr),
+    PlainSerializer(str, return_type=str),
+    WithJsonSchema(
+        {
+            "type": "string",
+            "pattern": EXPRESSION_PATTERN,
+            "maxLength": MAX_EXPRESSION_LENGTH,
+            "description": "Count as a function of n: 'lambda n: a*n + b' (a, b >= 0).",
+            "examples": ["lambda n: n", "lambda n: 1", "lambda n: 2*n + 1"],
+        }
+    ),
+]
+
+FactorName = Annotated[
+    str,
+    Field(min_length=1, max_length=64, pattern=r"^[a-z_]+(?::[A-Za-z0-9_]+)?$"),
+]
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GainSpec(_Spec):
+    """One entry of ``gain``: what the skill makes true, as a count of n."""
+
+    type: GainType
+    expression: CountExpression
+    description: StrictStr = ""
+
+
+class Condition(_Spec):
+    """One termination conjunct: ``z[factor] op target(n)``."""
+
+    factor: FactorName
+    op: Literal["ge", "le", "eq"] = "ge"
+    """ge: at least (inventory, achievements, levels, kills); le: at most (closest distance)."""
+    target: CountExpression
+
+
+class DenseReward(_Spec):
+    """Optional shaping: ``coefficient * progress(factor)``, switched off once sparse fires."""
+
+    factor: FactorName
+    coefficient: float = Field(gt=0, le=MAX_DENSE_COEFFICIENT, allow_inf_nan=False)
+
+
+class RewardSpec(_Spec):
+    """Reward as data: sparse progress + (sparse == 0) * dense - health penalty."""
+
+    sparse: FactorName
+    """A factor whose per-step progress is the sparse reward, or ``termination``."""
+    dense: DenseReward | None = None
+    health_penalty: float = Field(default=DEFAULT_HEALTH_PENALTY, ge=0, le=1, allow_inf_nan=False)
+    """Reward lost per point of ``intrinsic:health`` lost."""
+
+
+class SkillSpec(_Spec):
+    """A STRIPS-like operator with counts: Phase 1-2 JSON plus termination and reward data."""
+
+    skill_name: StrictStr = Field(min_length=1, max_length=80, pattern=r"^[A-Za-z0-9][\w '\-]*$")
+    description: StrictStr = Field(default="", max_length=4000)
+    gain: dict[FactorName, GainSpec] = Field(min_length=1)
+    requirements: dict[FactorName, CountExpression] = Field(default_factory=dict)
+    consumption: dict[FactorName, CountExpression] = Field(default_factory=dict)
+    ephemeral: StrictBool = False
+    """True when the gain is a placement or proximity (e.g. a table next to the agent)."""
+    termination: tuple[Condition, ...] | None = Field(
+        default=None, min_length=1, max_length=MAX_CONJUNCTS
+    )
+    """All must hold; None derives ``primary_gain >= gain(n)``."""
+    reward: RewardSpec | None = None
+    """None derives a sparse reward on the primary gain (on termination if ephemeral)."""
+
+    @property
+    def primary_gain(self) -> str:
+        """The gain key the skill is for: the first one listed."""
+        return next(iter(self.gain))
+
+
+class KnowledgeBase(_Spec):
+    """A KB file: the tutorial it was made from, its skills, and a schema version."""
+
+    schema_version: Literal[1]
+    env: Literal["classic", "craftax"]
+    tutorial: StrictStr = Field(min_length=1)
+    """Reference to the tutorial text, e.g. ``tutorials/classic.md`` in scalar/data."""
+    provenance: StrictStr = Field(min_length=1)
+    """Who wrote the skills, e.g. an LLM run id or "hand-written"."""
+    goals: tuple[StrictStr, ...] = ()
+    """Goals the KB is meant to reach; ``scalar kb validate`` checks each is reachable."""
+    skills: tuple[SkillSpec, ...] = Field(min_length=1)
+
+    @field_validator("skills")
+    @classmethod
+    def _unique_names(cls, skills: tuple[SkillSpec, ...]) -> tuple[SkillSpec, ...]:
+        seen: dict[str, int] = {}
+        for i, skill in enumerate(skills):
+            if skill.skill_name in seen:
+                raise ValueError(
+                    f"duplicate skill_name {skill.skill_name!r} at skills[{seen[skill.skill_name]}]"
+                    f" and skills[{i}]"
+                )
+            seen[skill.skill_name] = i
+        return skills
+
+    def skill(self, name: str) -> SkillSpec:
+        for skill in self.skills:
+            if skill.skill_name == name:
+                return skill
+        raise KeyError(f"no skill named {name!r} in the KB")
+
+    def with_skills(self, names: list[str] | tuple[str, ...]) -> KnowledgeBase:
+        """The same KB restricted to the named skills, in KB order (e.g. validated ones)."""
+        keep = set(names)
+        return self.model_copy(
+            update={"skills": tuple(s for s in self.skills if s.skill_name in keep)}
+        )
+
+
+def termination_of(spec: SkillSpec) -> tuple[Condition, ...]:
+    """The skill's termination: its own, or ``primary_gain >= gain(n)`` (Phase 3b)."""
+    if spec.termination is not None:
+        return spec.termination
+    primary = spec.primary_gain
+    return (Condition(factor=primary, op="ge", target=spec.gain[primary].expression),)
+
+
+def reward_of(spec: SkillSpec) -> RewardSpec:
+    """The skill's reward: its own, or sparse progress of the primary gain (Phase 3a).
+
+    Ephemeral skills default to the termination edge, because their gain (a
+    placement) is often an achievement that only fires once per episode.
+    """
+    if spec.reward is not None:
+        return spec.reward
+    return RewardSpec(sparse=TERMINATION_SPARSE if spec.ephemeral else spec.primary_gain)
+
+
+def skill_json_schema(factor_names: list[str] | None = None) -> dict[str, Any]:
+    """JSON Schema of one skill, for LLM structured output.
+
+    With ``factor_names`` (e.g. a registry's names) the keys of ``gain``,
+    ``requirements`` and ``consumption`` are restricted to that list.
+    """
+    schema = SkillSpec.model_json_schema()
+    if factor_names is not None:
+        names = sorted(factor_names)
+        for field in ("gain", "requirements", "consumption"):
+            schema["properties"][field]["propertyNames"] = {"enum": names}
+    return schema
+
+
+def kb_json_schema() -> dict[str, Any]:
+    """JSON Schema of a whole KB file."""
+    return KnowledgeBase.model_json_schema()

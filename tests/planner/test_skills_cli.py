@@ -1,0 +1,130 @@
+"""``scalar plan`` and ``scalar kb ...`` through typer's test runner on a fresh app."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from scalar.cli.skills_cli import register
+
+KB_DIR = Path(__file__).resolve().parents[1] / "data" / "kb"
+TRUE_CLASSIC = str(KB_DIR / "classic_true_recipes.json")
+
+
+@pytest.fixture(scope="module")
+def invoke():
+    app = typer.Typer()
+    register(app)
+    runner = CliRunner()
+    return lambda *args: runner.invoke(app, list(args))
+
+
+def test_plan_bundled_classic_diamond(invoke) -> None:
+    result = invoke("plan", "--env", "classic", "--goal", "collect_diamond")
+    assert result.exit_code == 0, result.stderr
+    out = result.stdout
+    assert "hand-written" in out
+    assert (
+        "Collect Wood(9)" in out and "Make Iron Pickaxe(1)" in out and "Collect Diamond(1)" in out
+    )
+    assert "Collected: wood 11, stone 12, coal 1, iron 3, diamond 1" in out
+    lines = [line for line in out.splitlines() if line.strip()[:2].strip().isdigit()]
+    assert len(lines) == 12 and "diamond 1" in lines[-1]  # running inventory after each step
+
+
+def test_plan_true_kb_totals_as_json(invoke) -> None:
+    result = invoke(
+        "plan", "--env", "classic", "--goal", "collect_diamond", "--kb", TRUE_CLASSIC, "--json"
+    )
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["collected"] == {"wood": 5, "stone": 3, "coal": 1, "iron": 1, "diamond": 1}
+    assert data["steps"][0] == {
+        "index": 1, "skill": "Collect Wood", "n": 5, "layer": 1, "absorbed": [],
+        "requirements": {}, "consumption": {}, "gain": {"wood": 5, "achievement:COLLECT_WOOD": 1},
+        "inventory_after": {"wood": 5},
+    }  # fmt: skip
+    assert data["steps"][-1]["skill"] == "Collect Diamond"
+
+
+def test_plan_merge_flag(invoke) -> None:
+    result = invoke("plan", "--goal", "collect_diamond", "--merge-ephemeral", "--json")
+    data = json.loads(result.stdout)
+    assert data["merge_ephemeral"] is True
+    assert data["collected"]["wood"] == 19
+    assert all(step["skill"] != "Place Table" for step in data["steps"])
+
+
+def test_plan_craftax_goals(invoke) -> None:
+    for goal in ("enter_dungeon", "unlock_gnomish_ladder", "enter_gnomish_mines"):
+        result = invoke("plan", "--env", "craftax", "--goal", goal)
+        assert result.exit_code == 0, (goal, result.stderr)
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (("--goal", "collect_dimond"), "did you mean 'collect_diamond'"),
+        (("--goal", "wod>=3"), "unknown factor 'wod'"),
+        (("--env", "minecraft", "--goal", "x"), "unknown env 'minecraft'"),
+        (("--goal", "collect_diamond", "--kb", "no/such/file.json"), "cannot read file"),
+        (
+            ("--goal", "enter_dungeon", "--env", "craftax", "--kb", TRUE_CLASSIC),
+            "KB for env 'classic'",
+        ),
+        (
+            ("--goal", "collect_diamond", "--kb", str(KB_DIR / "malformed" / "many_errors.json")),
+            "invalid KB",
+        ),
+        (("--goal", "collect_diamond", "--kb", str(KB_DIR / "cyclic.json")), "cannot reach"),
+    ],
+)
+def test_plan_bad_input_is_one_line_and_exit_2(invoke, args, words: str) -> None:
+    result = invoke("plan", *args)
+    assert result.exit_code == 2
+    assert result.stdout == ""
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], result.stderr
+
+
+def test_kb_validate_clean(invoke) -> None:
+    result = invoke("kb", "validate", TRUE_CLASSIC)
+    assert result.exit_code == 0
+    assert "0 error(s)" in result.stdout and "22 kept, 0 discarded" in result.stdout
+
+
+def test_kb_validate_reports_every_problem(invoke) -> None:
+    result = invoke("kb", "validate", str(KB_DIR / "malformed" / "many_errors.json"))
+    assert result.exit_code == 1
+    out = result.stdout
+    for words in (
+        "skills[2].requirements.wood (Make Wood Pickaxe): malformed count expression",
+        "skills[1].requirements.wod (Place Table): unknown factor 'wod'",
+        "skills[1].consumption.wood (Place Table): consumes 'wood' but does not require it",
+        "cycle: 'Collect Stone' needs stone_pickaxe >= 1",
+        "goals[0]: goal 'collect_diamond' is unreachable",
+    ):
+        assert words in out, out
+
+
+def test_kb_validate_unreadable_file(invoke, tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    result = invoke("kb", "validate", str(bad))
+    assert (
+        result.exit_code == 2
+        and result.stderr.startswith("error: ")
+        and "not valid JSON" in result.stderr
+    )
+
+
+def test_kb_schema(invoke) -> None:
+    result = invoke("kb", "schema", "--skill", "--env", "classic")
+    assert result.exit_code == 0
+    schema = json.loads(result.stdout)
+    assert "wood" in schema["properties"]["gain"]["propertyNames"]["enum"]
+    assert json.loads(invoke("kb", "schema").stdout)["title"] == "KnowledgeBase"

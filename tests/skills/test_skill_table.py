@@ -1,0 +1,187 @@
+"""The compiled SkillTable agrees with the plain-Python reference, and never retraces."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scalar.skills import SkillSpec, load_bundled_kb
+from scalar.skills.compile import compile_skills, skill_done, skill_reward
+from scalar.skills.reference import reference_done, reference_reward
+from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
+
+K_MAX = 40
+
+# One traced program for every table and every batch below: (K,) tables, (B, D) states.
+_batched_done = jax.vmap(skill_done, in_axes=(None, 0, 0, 0))
+_batched_reward = jax.vmap(skill_reward, in_axes=(None, 0, 0, 0, 0))
+
+
+@jax.jit
+def evaluate(table, ids, z_prev, z, n):
+    return _batched_done(table, ids, z, n), _batched_reward(table, ids, z_prev, z, n)
+
+
+def random_states(registry, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """Integer-valued (z_prev, z) pairs with a realistic spread per factor kind."""
+    z = np.zeros((batch, registry.size), np.float32)
+    for factor in registry.factors:
+        if factor.kind == "closest":
+            values = rng.integers(0, 12, batch)
+            values[rng.random(batch) < 0.3] = UNSEEN_DISTANCE
+        elif factor.kind == "achievement" or factor.binary:
+            values = rng.integers(0, 2, batch)
+        else:
+            values = rng.integers(0, (factor.cap or 12) + 1, batch)
+        z[:, factor.index] = values
+    step = rng.integers(-2, 3, z.shape) * (rng.random(z.shape) < 0.3)
+    z_prev = np.clip(z - step, 0, None).astype(np.float32)
+    unseen = z_prev >= UNSEEN_DISTANCE
+    z_prev[unseen] = UNSEEN_DISTANCE
+    return z_prev, z
+
+
+def check_agreement(specs: list[SkillSpec], registry, seed: int, batch: int = 48) -> None:
+    rng = np.random.default_rng(seed)
+    table = compile_skills(specs, registry, max_skills=K_MAX)
+    z_prev, z = random_states(registry, rng, batch)
+    ids = rng.integers(0, len(specs), batch).astype(np.int32)
+    n = rng.integers(1, 10, batch).astype(np.int32)
+    done, reward = jax.device_get(evaluate(table, ids, z_prev, z, n))
+    for b in range(batch):
+        spec = specs[ids[b]]
+        assert bool(done[b]) == reference_done(spec, registry, z[b], int(n[b])), spec.skill_name
+        expected = reference_reward(spec, registry, z_prev[b], z[b], int(n[b]))
+        assert reward[b] == pytest.approx(expected, abs=1e-5), spec.skill_name
+
+
+@pytest.mark.parametrize("env", ["classic", "craftax"])
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_bundled_specs_agree_with_reference(env: str, seed: int) -> None:
+    kb = load_bundled_kb(env)
+    check_agreement(list(kb.skills), get_registry(env), seed)
+
+
+def _decimal(draw, top: int) -> str:
+    return str(draw(st.integers(0, top * 4)) / 4)
+
+
+@st.composite
+def synthetic_specs(draw) -> list[SkillSpec]:
+    """Specs with decimal targets, several conjuncts, each op, and each reward shape."""
+    registry = get_registry("classic")
+    counts = ["wood", "stone", "coal", "iron", "intrinsic:food", "achievement:COLLECT_WOOD"]
+    distances = ["closest:TREE", "closest:CRAFTING_TABLE", "closest:WATER"]
+    specs = []
+    for i in range(draw(st.integers(1, 8))):
+        conditions = []
+        for _ in range(draw(st.integers(1, 4))):
+            op = draw(st.sampled_from(["ge", "le", "eq"]))
+            factor = draw(st.sampled_from(distances if op == "le" else counts))
+            target = f"lambda n: {_decimal(draw, 2)}*n + {_decimal(draw, 3)}"
+            conditions.append({"factor": factor, "op": op, "target": target})
+        sparse = draw(st.sampled_from([*counts, *distances, "termination"]))
+        reward = {"sparse": sparse, "health_penalty": draw(st.sampled_from([0.0, 0.1, 0.5]))}
+        if draw(st.booleans()):
+            reward["dense"] = {
+                "factor": draw(st.sampled_from(distances + counts)),
+                "coefficient": 0.01,
+            }
+        spec = {
+            "skill_name": f"Synthetic {i}",
+            "gain": {"wood": {"type": "inventory", "expression": "lambda n: n"}},
+            "termination": conditions,
+            "reward": reward,
+        }
+        specs.append(SkillSpec.model_validate(spec))
+    assert all(c.factor in registry for s in specs for c in s.termination)
+    return specs
+
+
+@settings(max_examples=40, deadline=None)
+@given(specs=synthetic_specs(), seed=st.integers(0, 2**31 - 1))
+def test_synthetic_specs_agree_with_reference(specs: list[SkillSpec], seed: int) -> None:
+    check_agreement(specs, get_registry("classic"), seed)
+
+
+def _state(registry, **values: float) -> jnp.ndarray:
+    z = np.zeros(registry.size, np.float32)
+    for f in registry.of_kind("closest"):
+        z[f.index] = UNSEEN_DISTANCE
+    z[registry.index("intrinsic:health")] = 9
+    for name, value in values.items():
+        z[registry.index(name.replace("__", ":"))] = value
+    return jnp.asarray(z)
+
+
+def test_hand_built_states() -> None:
+    registry = get_registry("classic")
+    kb = load_bundled_kb("classic")
+    names = [s.skill_name for s in kb.skills]
+    table = compile_skills(kb.skills, registry)
+    wood, table_id = names.index("Collect Wood"), names.index("Place Table")
+    before = _state(registry, wood=4, closest__TREE=3)
+    after = _state(registry, wood=5, closest__TREE=1)
+    assert bool(skill_done(table, wood, after, 5)) and not bool(skill_done(table, wood, before, 5))
+    assert float(skill_reward(table, wood, before, after, 5)) == pytest.approx(1.0)  # dense is off
+    closer = _state(registry, wood=4, closest__TREE=2)
+    assert float(skill_reward(table, wood, before, closer, 5)) == pytest.approx(0.01)
+    seen = _state(registry, wood=4, closest__TREE=5)
+    unseen = _state(registry, wood=4)
+    assert float(skill_reward(table, wood, unseen, seen, 5)) == 0.0  # coming into view is no reward
+    hurt = _state(registry, wood=4, closest__TREE=3, intrinsic__health=7)
+    assert float(skill_reward(table, wood, before, hurt, 5)) == pytest.approx(-0.2)
+    far = _state(registry, closest__CRAFTING_TABLE=4)
+    near = _state(registry, closest__CRAFTING_TABLE=1)
+    assert bool(skill_done(table, table_id, near, 1)) and not bool(
+        skill_done(table, table_id, far, 1)
+    )
+    assert float(skill_reward(table, table_id, far, near, 1)) == pytest.approx(
+        1.0
+    )  # termination edge
+    assert float(skill_reward(table, table_id, near, near, 1)) == 0.0
+
+
+def test_padding_and_bad_ids() -> None:
+    registry = get_registry("classic")
+    specs = list(load_bundled_kb("classic").skills)
+    table = compile_skills(specs, registry, max_skills=K_MAX)
+    z = _state(registry, wood=9)
+    for bad in (len(specs), K_MAX - 1, K_MAX + 3, -1):
+        assert not bool(skill_done(table, bad, z, 1))
+        assert float(skill_reward(table, bad, z, z, 1)) == 0.0
+    with pytest.raises(ValueError, match="do not fit"):
+        compile_skills(specs, registry, max_skills=len(specs) - 1)
+
+
+def test_swapping_tables_does_not_recompile() -> None:
+    """Adding, refining and reordering skills gives new array values of the same shapes."""
+    registry = get_registry("classic")
+    specs = list(load_bundled_kb("classic").skills)
+    refined = specs[0].model_copy(update={"termination": None, "reward": None})
+    tables = [
+        compile_skills(specs[:5], registry, max_skills=K_MAX),
+        compile_skills(specs, registry, max_skills=K_MAX),  # added
+        compile_skills(specs[::-1], registry, max_skills=K_MAX),  # reordered
+        compile_skills([refined, *specs[1:]], registry, max_skills=K_MAX),  # refined
+    ]
+    traces = []
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def step(table, skill_id, z_prev, z, n):
+        traces.append(1)
+        return skill_done(table, skill_id, z, n), skill_reward(table, skill_id, z_prev, z, n)
+
+    z = _state(registry, wood=3)
+    for table in tables:
+        for skill_id in (0, 3):
+            step(table, jnp.int32(skill_id), z, z, jnp.int32(2))
+    assert len(traces) == 1
+    assert step._cache_size() == 1
