@@ -69,3 +69,16 @@ def test_optimistic_resets_leave_every_env_valid(vec, classic_env, killed):
     # z_next is the pre-reset state: the dead envs' health is zero there
     h = classic_env.registry.index("intrinsic:health")
     assert (np.asarray(info.z_next)[np.asarray(dead), h] <= 0).all()
+
+
+@pytest.mark.parametrize("mask", [[False] * 5, [True, False, False, False, False], [True] * 5])
+def test_replace_rows_takes_masked_rows_from_source(mask):
+    from scalar.envs.vec import replace_rows
+
+    mask = jnp.array(mask)
+    target = {"a": jnp.arange(5), "b": jnp.zeros((5, 2))}
+    source = {"a": -jnp.arange(5) - 1, "b": jnp.ones((5, 2))}
+    out = jax.jit(lambda m: replace_rows(m, target, source, 2))(mask)
+    want = np.where(np.asarray(mask), -np.arange(5) - 1, np.arange(5))
+    assert out["a"].tolist() == want.tolist()
+    assert out["b"][:, 0].tolist() == np.asarray(mask, float).tolist()

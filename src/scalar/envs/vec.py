@@ -70,6 +70,38 @@ def merge_resets(done: jnp.ndarray, stepped, pool, num_resets: int):
     return jax.lax.cond(done.sum() <= num_resets, scatter, gather, None)
 
 
+def replace_rows(mask: jnp.ndarray, target, source, max_rows: int):
+    """``target`` with the rows where ``mask`` holds taken from ``source`` (same row index).
+
+    Leaves are (N, ...). Up to ``max_rows`` masked rows are scattered (cheap); more
+    fall back to a full select.
+    """
+    n = mask.shape[0]
+
+    def scatter(_):
+        rows = jnp.nonzero(mask, size=max_rows, fill_value=n)[0]
+        safe = jnp.minimum(rows, n - 1)
+        return jax.tree.map(lambda t, s: t.at[rows].set(s[safe], mode="drop"), target, source)
+
+    def select(_):
+        def pick(t, s):
+            return jnp.where(mask.reshape((n,) + (1,) * (t.ndim - 1)), s, t)
+
+        return jax.tree.map(pick, target, source)
+
+    return jax.lax.cond(mask.sum() <= max_rows, scatter, select, None)
+
+
+class Stepped(NamedTuple):
+    """All envs advanced one step, before any reset."""
+
+    env_state: Any  # (N, ...) Craftax states
+    seen: Observed  # obs (N, obs_dim) and z (N, D) of those states
+    reward: jnp.ndarray  # (N,)
+    done: jnp.ndarray  # (N,) bool
+    info: StepInfo
+
+
 class VecEnv:
     """N envs stepped together. Hashable (static for jit)."""
 
@@ -115,10 +147,13 @@ class VecEnv:
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
         )
 
-    def step(self, key: jax.Array, vstate: VecEnvState, actions: jax.Array):
-        """Advance all envs one step; finished envs restart in fresh worlds."""
-        step_key, reset_key = jax.random.split(key)
-        keys = jax.random.split(step_key, self.num_envs)
+    def fresh_pool(self, key: jax.Array):
+        """(states, seen) of ``num_resets`` fresh worlds."""
+        return self._fresh(key, self.num_resets)
+
+    def advance(self, key: jax.Array, vstate: VecEnvState, actions: jax.Array) -> Stepped:
+        """Step every env once; no resets (callers decide what finished envs become)."""
+        keys = jax.random.split(key, self.num_envs)
         base_obs, stepped, reward, done = jax.vmap(self.env.step)(keys, vstate.env_state, actions)
         seen = jax.vmap(self.env.observe)(base_obs, stepped)
         ep_return = vstate.episode_return + reward
@@ -132,18 +167,29 @@ class VecEnv:
             episode_length=ep_length,
             achievements=jax.vmap(self.env.achievements)(stepped),
         )
-        pool_states, pool_seen = self._fresh(reset_key, self.num_resets)
-        merged_states, merged_seen = merge_resets(
-            done, (stepped, seen), (pool_states, pool_seen), self.num_resets
+        return Stepped(stepped, seen, reward, done, info)
+
+    def step(self, key: jax.Array, vstate: VecEnvState, actions: jax.Array):
+        """Advance all envs one step; finished envs restart in fresh worlds."""
+        step_key, reset_key = jax.random.split(key)
+        out = self.advance(step_key, vstate, actions)
+        pool = self.fresh_pool(reset_key)
+        states, seen = merge_resets(out.done, (out.env_state, out.seen), pool, self.num_resets)
+        return self.assemble(states, seen, out.info, out.done), out.info
+
+    @staticmethod
+    def assemble(states, seen: Observed, info: StepInfo, ended: jnp.ndarray) -> VecEnvState:
+        """The next VecEnvState; episode counters restart where ``ended``."""
+        return VecEnvState(
+            env_state=states,
+            obs=seen.obs,
+            z=seen.z,
+            episode_return=jnp.where(ended, 0.0, info.episode_return),
+            episode_length=jnp.where(ended, 0, info.episode_length),
         )
-        new = VecEnvState(
-            env_state=merged_states,
-            obs=merged_seen.obs,
-            z=merged_seen.z,
-            episode_return=jnp.where(done, 0.0, ep_return),
-            episode_length=jnp.where(done, 0, ep_length),
-        )
-        return new, info
 
 
-__all__ = ["VecEnv", "VecEnvState", "StepInfo", "Observed", "merge_resets", "reset_slots"]
+__all__ = [
+    "VecEnv", "VecEnvState", "StepInfo", "Stepped", "Observed", "merge_resets", "replace_rows",
+    "reset_slots",
+]  # fmt: skip

@@ -11,7 +11,6 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import optax
 from flax import struct
 
 from scalar.envs.craftax import CraftaxEnv
@@ -19,6 +18,7 @@ from scalar.envs.vec import VecEnv, VecEnvState
 from scalar.rl.config import Derived, PPOConfig, derive
 from scalar.rl.networks import NetworkConfig, build_network
 from scalar.rl.ppo import Batch, compute_gae, ppo_loss
+from scalar.rl.update import annealed_lr, make_optimizer, ppo_epochs
 
 
 @struct.dataclass
@@ -111,9 +111,7 @@ class PPOLearner:
             depth=config.depth,
         )
         self.network = build_network(self.network_config)
-        self.tx = optax.chain(
-            optax.clip_by_global_norm(config.max_grad_norm), optax.scale_by_adam(eps=1e-5)
-        )
+        self.tx = make_optimizer(config.max_grad_norm)
         self.trace_count = 0
         self.update = jax.jit(self._update, donate_argnums=0)
 
@@ -144,33 +142,6 @@ class PPOLearner:
         env_state, (rollout, stats) = jax.lax.scan(step, env_state, keys)
         return env_state, rollout, episode_stats(*stats)
 
-    def _epochs(self, params, opt_state, batch: Batch, hyper: PPOHyper, lr, key):
-        cfg = self.config
-
-        def loss_fn(p, mb: Batch):
-            logits, values = self.network.apply(p, mb.obs)
-            return ppo_loss(logits, values, mb, hyper.clip_eps, hyper.vf_coef, hyper.ent_coef)
-
-        grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
-
-        def minibatch(carry, mb):
-            p, o = carry
-            (_, info), grads = grad_fn(p, mb)
-            updates, o = self.tx.update(grads, o, p)
-            p = optax.apply_updates(p, jax.tree.map(lambda u: -lr * u, updates))
-            return (p, o), info
-
-        def epoch(carry, epoch_key):
-            perm = jax.random.permutation(epoch_key, self.derived.frames_per_update)
-            shaped = jax.tree.map(
-                lambda x: x[perm].reshape((cfg.num_minibatches, -1) + x.shape[1:]), batch
-            )
-            return jax.lax.scan(minibatch, carry, shaped)
-
-        keys = jax.random.split(key, cfg.update_epochs)
-        (params, opt_state), infos = jax.lax.scan(epoch, (params, opt_state), keys)
-        return params, opt_state, jax.tree.map(jnp.mean, infos)
-
     def _update(self, state: LearnerState):
         self.trace_count += 1  # runs only while tracing
         key, roll_key, epoch_key = jax.random.split(state.key, 3)
@@ -182,11 +153,17 @@ class PPOLearner:
         )
         batch = Batch(rollout.obs, rollout.actions, rollout.log_probs, rollout.values, adv, targets)
         batch = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
-        frac = 1.0 - state.update_step / self.derived.num_updates
-        lr = h.lr * (frac if self.config.anneal_lr else 1.0)
-        params, opt_state, loss = self._epochs(
-            state.params, state.opt_state, batch, h, lr, epoch_key
-        )
+        lr = annealed_lr(h.lr, state.update_step, self.derived.num_updates, self.config.anneal_lr)
+
+        def loss_fn(p, mb: Batch):
+            logits, values = self.network.apply(p, mb.obs)
+            return ppo_loss(logits, values, mb, h.clip_eps, h.vf_coef, h.ent_coef)
+
+        cfg = self.config
+        params, opt_state, loss = ppo_epochs(
+            loss_fn, self.tx, state.params, state.opt_state, batch, lr, epoch_key,
+            cfg.update_epochs, cfg.num_minibatches,
+        )  # fmt: skip
         metrics = {
             **stats,
             "loss": loss._asdict(),

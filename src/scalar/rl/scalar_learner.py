@@ -1,0 +1,210 @@
+"""SCALAR learner: skill-chain rollouts, SCALAR-FC experts, one joint PPO update.
+
+GAE runs over the whole trajectory: a step's value comes from the critic of the
+skill that was active, so the advantage of the last step of one skill bootstraps
+from the next skill's critic. One PPO update trains every skill that acted on its
+own samples (each routed to its expert), with the shared trunk trained by all.
+
+The skill table and the plan are part of the traced state: the host swaps them
+between skills (``set_task``) and nothing recompiles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from scalar.envs.craftax import CraftaxEnv
+from scalar.envs.vec import VecEnv
+from scalar.rl.chain import ChainEnv, ChainState, PlanArrays
+from scalar.rl.config import Derived, PPOConfig, derive
+from scalar.rl.learner import PPOHyper, sample_action
+from scalar.rl.moe import MoEConfig, apply_moe, init_moe
+from scalar.rl.ppo import Batch, compute_gae, ppo_loss
+from scalar.rl.update import annealed_lr, make_optimizer, ppo_epochs
+from scalar.skills.compile import SkillTable
+
+
+@dataclass(frozen=True)
+class ScalarConfig:
+    """Static SCALAR sizes (shapes), fixed for a run."""
+
+    max_skills: int = 32
+    """Experts and SkillTable rows (K_max)."""
+    max_plan: int = 16
+    """Longest plan (prerequisites + target)."""
+    shared_layers: int = 1
+    """Hidden layers shared by all skills (0-3)."""
+    depth: int = 4
+    """Hidden layers in total."""
+    tile: int = 64
+    """Routing tile size."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@struct.dataclass
+class ScalarHyper:
+    ppo: PPOHyper
+    reset_prob: jnp.ndarray  # () Frontier Checkpointing restore probability
+
+
+@struct.dataclass
+class ScalarState:
+    params: Any
+    opt_state: Any
+    chain: ChainState
+    hyper: ScalarHyper
+    table: SkillTable
+    plan: PlanArrays
+    key: jax.Array
+    update_step: jnp.ndarray  # () int32, counted from the start of the current skill
+
+
+@struct.dataclass
+class SkillBatch:
+    obs: jnp.ndarray
+    skill: jnp.ndarray
+    ppo: Batch
+
+
+class ScalarLearner:
+    """Trains the target of a plan jointly with its prerequisites."""
+
+    def __init__(
+        self,
+        env: CraftaxEnv,
+        ppo: PPOConfig,
+        scalar: ScalarConfig,
+        frames_per_skill: int,
+        vec: VecEnv | None = None,
+    ):
+        self.ppo, self.scalar = ppo, scalar
+        self.derived: Derived = derive(ppo, frames_per_skill)
+        vec = vec or VecEnv(env, ppo.num_envs, ppo.reset_ratio)
+        self.chain = ChainEnv(vec, scalar.max_plan)
+        self.network_config = MoEConfig(
+            obs_dim=vec.obs_dim,
+            num_actions=vec.num_actions,
+            max_skills=scalar.max_skills,
+            hidden=ppo.hidden,
+            depth=scalar.depth,
+            shared_layers=scalar.shared_layers,
+            tile=scalar.tile,
+            max_active=scalar.max_plan,
+        )
+        self.tx = make_optimizer(ppo.max_grad_norm)
+        self.trace_count = 0
+        self.update = jax.jit(self._update, donate_argnums=0)
+        self._reset_chain = jax.jit(self.chain.reset)
+
+    def apply(self, params, obs, skill):
+        return apply_moe(params, obs, skill, self.network_config)
+
+    def init(self, key, table: SkillTable, plan: PlanArrays, reset_prob: float) -> ScalarState:
+        table, plan = _own(table), _own(plan)
+        net_key, env_key, key = jax.random.split(key, 3)
+        params = init_moe(net_key, self.network_config)
+        return ScalarState(
+            params=params,
+            opt_state=self.tx.init(params),
+            chain=self._reset_chain(env_key, table, plan),
+            hyper=ScalarHyper(PPOHyper.from_config(self.ppo), jnp.float32(reset_prob)),
+            table=table,
+            plan=plan,
+            key=key,
+            update_step=jnp.zeros((), jnp.int32),
+        )
+
+    def set_task(self, state: ScalarState, table: SkillTable, plan: PlanArrays) -> ScalarState:
+        """Switch to a new plan (and table): fresh worlds, lr schedule restarts."""
+        table, plan = _own(table), _own(plan)
+        key, env_key = jax.random.split(state.key)
+        return state.replace(
+            chain=self._reset_chain(env_key, table, plan),
+            table=table,
+            plan=plan,
+            key=key,
+            update_step=jnp.zeros((), jnp.int32),
+        )
+
+    # -- jitted ----------------------------------------------------------------------
+    def _rollout(self, state: ScalarState, key):
+        plan, table = state.plan, state.table
+
+        def step(chain_state, step_key):
+            act_key, env_key = jax.random.split(step_key)
+            skill = self.chain.active_skill(chain_state, plan)
+            obs = chain_state.vec.obs
+            logits, value = self.apply(state.params, obs, skill)
+            action, log_prob = sample_action(act_key, logits)
+            nxt, info = self.chain.step(
+                env_key, chain_state, action, table, plan, state.hyper.reset_prob
+            )
+            return nxt, (obs, skill, action, log_prob, value, info)
+
+        keys = jax.random.split(key, self.ppo.num_steps)
+        return jax.lax.scan(step, state.chain, keys)
+
+    def _update(self, state: ScalarState):
+        self.trace_count += 1  # runs only while tracing
+        key, roll_key, epoch_key = jax.random.split(state.key, 3)
+        chain_state, (obs, skill, actions, log_probs, values, info) = self._rollout(state, roll_key)
+        last_skill = self.chain.active_skill(chain_state, state.plan)
+        _, last_value = self.apply(state.params, chain_state.vec.obs, last_skill)
+        h = state.hyper.ppo
+        adv, targets = compute_gae(
+            info.reward, values, info.done, last_value, h.gamma, h.gae_lambda
+        )
+        batch = SkillBatch(obs, skill, Batch(obs, actions, log_probs, values, adv, targets))
+        batch = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
+        lr = annealed_lr(h.lr, state.update_step, self.derived.num_updates, self.ppo.anneal_lr)
+
+        def loss_fn(p, mb: SkillBatch):
+            logits, v = self.apply(p, mb.obs, mb.skill)
+            return ppo_loss(logits, v, mb.ppo, h.clip_eps, h.vf_coef, h.ent_coef)
+
+        params, opt_state, loss = ppo_epochs(
+            loss_fn, self.tx, state.params, state.opt_state, batch, lr, epoch_key,
+            self.ppo.update_epochs, self.ppo.num_minibatches,
+        )  # fmt: skip
+        metrics = chain_metrics(info, self.scalar.max_plan) | {
+            "loss": loss._asdict(),
+            "lr": lr,
+            "reward_mean": info.reward.mean(),
+        }
+        new_state = state.replace(
+            params=params,
+            opt_state=opt_state,
+            chain=chain_state,
+            key=key,
+            update_step=state.update_step + 1,
+        )
+        return new_state, metrics
+
+
+def _own(tree):
+    """A private copy: the update donates its state, so callers' arrays must not be in it."""
+    return jax.tree.map(jnp.array, tree)
+
+
+def chain_metrics(info, max_plan: int) -> dict[str, jnp.ndarray]:
+    """Sums over a (T, N) rollout; the host turns them into rates."""
+    done = info.done.astype(jnp.float32)
+    return {
+        "frames": jnp.float32(info.done.size),
+        "target_frames": info.on_target.sum().astype(jnp.float32),
+        "target_successes": info.success.sum().astype(jnp.float32),
+        "target_attempts": info.reached_end.sum().astype(jnp.float32),
+        "step_done": info.step_done.sum((0, 1)).astype(jnp.float32),
+        "step_failed": info.step_failed.sum((0, 1)).astype(jnp.float32),
+        "episodes": done.sum(),
+        "return_sum": (done * info.episode_return).sum(),
+        "length_sum": (done * info.episode_length).sum(),
+        "achievement_counts": (done[..., None] * info.achievements).sum((0, 1)),
+    }
