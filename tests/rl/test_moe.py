@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from scalar.rl.moe import MoEConfig, apply_moe, apply_moe_dense, init_moe, route
+from scalar.rl.moe import MoEConfig, apply_moe, apply_moe_dense, init_moe, route, tile_rows
 
 
 @pytest.mark.parametrize("shared", [0, 1, 3])
@@ -43,7 +43,7 @@ def test_route_gives_each_tile_one_expert():
     slot, tile_expert = np.asarray(slot), np.asarray(tile_expert)
     assert len(set(slot.tolist())) == len(slot)  # no two samples share a row
     for i, s in enumerate(np.asarray(skill)):
-        assert tile_expert[slot[i] // cfg.tile] == s
+        assert tile_expert[slot[i] // tile_rows(len(skill), cfg)] == s
 
 
 def test_gradients_equal_dense_reference():

@@ -100,6 +100,123 @@ def baseline_ppo_fc(
     console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
 
 
+def _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate_at,
+                   shared_layers, num_envs, hidden, seed):  # fmt: skip
+    from scalar.envs.craftax import EnvConfig
+    from scalar.experiments.curriculum import TrainRunConfig, load_run_kb
+    from scalar.planner import PlanningError, parse_goal
+    from scalar.rl.config import derive
+    from scalar.rl.config import preset as make_preset
+    from scalar.rl.scalar_learner import ScalarConfig
+    from scalar.skills import KBError
+
+    check_env(env)
+    if frames_per_skill <= 0:
+        fail(f"--frames-per-skill must be > 0, got {frames_per_skill}")
+    if not 0.0 <= reset_prob <= 1.0:
+        fail(f"--reset-prob must be in [0, 1], got {reset_prob}")
+    if not 0.0 < graduate_at <= 1.0:
+        fail(f"--graduate-at must be in (0, 1], got {graduate_at}")
+    if not 0 <= shared_layers <= 3:
+        fail(f"--shared-layers must be in 0..3, got {shared_layers}")
+    if kb is not None and not kb.is_file():
+        fail(f"--kb {kb}: no such file")
+    try:
+        ppo = make_preset(preset, num_envs=num_envs, hidden=hidden)
+        derive(ppo, frames_per_skill)
+        cfg = TrainRunConfig(
+            EnvConfig(name=env), ppo, ScalarConfig(shared_layers=shared_layers), goal,
+            str(kb.absolute()) if kb else None, frames_per_skill, reset_prob, graduate_at,
+            seed=seed,
+        )  # fmt: skip
+        knowledge = load_run_kb(cfg)
+        if knowledge.env != env:
+            fail(f"--kb {kb} is a {knowledge.env!r} knowledge base, not {env!r}")
+        from scalar.planner import plan as make_plan
+        from scalar.symbolic.registry import get_registry
+
+        parse_goal(goal, knowledge, get_registry(env))
+        make_plan(knowledge, goal)
+    except KBError as err:
+        fail(f"--kb {kb}: {str(err).splitlines()[0]}")
+    except (ValueError, PlanningError) as err:
+        fail(str(err).splitlines()[0])
+    return cfg
+
+
+def _run_curriculum(cfg, run) -> None:
+    from scalar import jaxcache
+    from scalar.cli.progress import CurriculumView
+    from scalar.experiments.curriculum import train_scalar
+    from scalar.experiments.sinks import JsonlSink, TensorBoardSink
+
+    jaxcache.enable()
+    sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
+    console.print(f"run directory: [bold]{run.path}[/]")
+    try:
+        with CurriculumView(console) as view:
+            library = train_scalar(cfg, run, sinks, view.update)
+    except KeyboardInterrupt:
+        run.set_status("interrupted")
+        console.print(f"interrupted; resume with: scalar resume {run.path}")
+        raise typer.Exit(130) from None
+    finally:
+        for sink in sinks:
+            sink.close()
+    for r in library.records:
+        console.print(
+            f"  {r.skill}({r.n}): {r.frames:,} frames, {r.wall_time_s:.0f}s, success "
+            f"{r.success_rate:.1%}{'' if r.graduated else ' (budget spent)'}"
+        )
+    console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
+
+
+@app.command("train")
+def train_cmd(
+    env: str = typer.Option("classic", help="classic or craftax."),
+    goal: str = typer.Option(..., help="Goal: an achievement (collect_diamond) or a skill name."),
+    kb: Path | None = typer.Option(None, help="Knowledge base JSON (default: the bundled one)."),
+    preset: str = typer.Option("cpu", help="cpu or paper."),
+    frames_per_skill: int = typer.Option(2_000_000, help="Frame budget per skill (paper: 1e8)."),
+    reset_prob: float = typer.Option(0.9, help="Frontier Checkpointing restore probability."),
+    graduate_at: float = typer.Option(0.3, help="Success rate at which a skill graduates."),
+    shared_layers: int = typer.Option(1, help="Hidden layers shared by all skills (0-3)."),
+    num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
+    hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
+    seed: int = typer.Option(0, help="Random seed."),
+    out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
+) -> None:
+    """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
+    from scalar.experiments.rundir import RunDir, RunDirError
+
+    cfg = _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate_at,
+                         shared_layers, num_envs, hidden, seed)  # fmt: skip
+    try:
+        run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())
+    except RunDirError as err:
+        fail(str(err))
+    _run_curriculum(cfg, run)
+
+
+@app.command("resume")
+def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted SCALAR run.")) -> None:
+    """Continue an interrupted SCALAR run from its last completed skill."""
+    from scalar.experiments.curriculum import TrainRunConfig
+    from scalar.experiments.rundir import RunDir, RunDirError
+
+    try:
+        run = RunDir.open(run_dir)
+        config = run.config
+        if config.get("algo") != "scalar":
+            fail(f"{run_dir} is not a SCALAR run (algo: {config.get('algo')})")
+        if run.status.get("state") == "finished":
+            fail(f"{run_dir} is already finished")
+        cfg = TrainRunConfig.from_dict(config)
+    except (RunDirError, KeyError, TypeError) as err:
+        fail(f"{run_dir}: cannot resume ({err})")
+    _run_curriculum(cfg, run)
+
+
 @app.command("eval")
 def eval_cmd(
     run_dir: Path | None = typer.Argument(None, help="A finished run directory."),
@@ -137,7 +254,10 @@ def eval_cmd(
         if run_dir is None:
             fail("give a RUN_DIR to evaluate, or --random --env ENV")
         try:
-            ckpt = RunDir.open(run_dir).require_finished()
+            opened = RunDir.open(run_dir)
+            if opened.config.get("algo") == "scalar":
+                return _eval_scalar(opened, episodes, seed, max_steps, out)
+            ckpt = opened.require_finished()
             network, env_cfg, params, meta = load_policy(ckpt)
         except (RunDirError, CheckpointError) as err:
             fail(str(err))
@@ -153,6 +273,32 @@ def eval_cmd(
         console.print(f"wrote {target}")
     else:
         sys.stdout.write(json.dumps(result.to_dict()) + "\n")
+
+
+def _eval_scalar(run, episodes, seed, max_steps, out) -> None:
+    from scalar import jaxcache
+    from scalar.cli.progress import EvalProgress, print_scalar_eval
+    from scalar.experiments.curriculum import TrainRunConfig
+    from scalar.experiments.evaluate_scalar import evaluate_scalar
+    from scalar.experiments.library import load_library
+    from scalar.experiments.rundir import RunDirError, write_json_atomic
+    from scalar.rl.checkpoint import CheckpointError
+
+    if run.status.get("state") != "finished":
+        raise RunDirError(f"{run.path} is not a finished run (status: {run.status.get('state')})")
+    cfg = TrainRunConfig.from_dict(run.config)
+    try:
+        library = load_library(run.path / "library")
+    except CheckpointError as err:
+        fail(str(err))
+    jaxcache.enable()
+    with EvalProgress(episodes, console) as bar:
+        result = evaluate_scalar(library, cfg.env, cfg.goal, cfg.scalar.max_plan, episodes, seed,
+                                 max_steps, progress=bar.update)  # fmt: skip
+    print_scalar_eval(result)
+    target = Path(out) if out else run.path / "eval.json"
+    write_json_atomic(target, result)
+    console.print(f"wrote {target}")
 
 
 @app.command("bench")
@@ -184,16 +330,14 @@ def bench_cmd(
         out.write_text(json.dumps(results, indent=2))
 
 
-def _register_optional() -> None:
-    """Commands that live in other modules (skills/planner)."""
-    try:
-        from scalar.cli.skills_cli import register
-    except ImportError:  # pragma: no cover - until the skills layer lands
-        return
+def _register_skills_commands() -> None:
+    """``scalar plan`` and ``scalar kb`` live with the skills layer."""
+    from scalar.cli.skills_cli import register
+
     register(app)
 
 
-_register_optional()
+_register_skills_commands()
 
 
 def main() -> None:

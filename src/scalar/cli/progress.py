@@ -100,3 +100,69 @@ def print_bench(result, console: Console | None = None) -> None:
     for name, ratio in result.ratios.items():
         table.add_row(f"[italic]{name}[/]", f"{ratio:.3f}")
     console.print(table)
+
+
+class CurriculumView:
+    """Live view of a SCALAR run: the plan, the skill in training, success, SPS, frames."""
+
+    def __init__(self, console: Console):
+        self.console = console
+        self.progress = Progress(
+            TextColumn("[bold cyan]{task.fields[skill]}"),
+            BarColumn(),
+            TextColumn("{task.completed:,.0f}/{task.total:,.0f} skill frames"),
+            TextColumn("success {task.fields[success]:>5.1%}"),
+            TextColumn("on-target {task.fields[target]:>4.0%}"),
+            TextColumn("{task.fields[sps]:>7,.0f} SPS"),
+            TextColumn("total {task.fields[frames]:,}"),
+            TimeElapsedColumn(),
+            console=console,
+        )
+        self.task = None
+        self.skill = None
+
+    def __enter__(self) -> CurriculumView:
+        self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.progress.__exit__(*exc)
+
+    def update(self, record: dict) -> None:
+        if record["skill"] != self.skill:
+            if self.task is not None:
+                self.progress.stop_task(self.task)
+            self.skill = record["skill"]
+            self.console.print("plan: " + " → ".join(record["plan"]), highlight=False)
+            self.task = self.progress.add_task(
+                self.skill, total=record["skill_budget"], skill=self.skill, success=0.0,
+                target=0.0, sps=0.0, frames=0,
+            )  # fmt: skip
+        self.progress.update(
+            self.task,
+            completed=record["skill_frames"],
+            success=record["success_rate"],
+            target=record["target_frame_fraction"],
+            sps=record["sps"],
+            frames=record["frames"],
+        )
+
+
+def print_scalar_eval(result: dict, console: Console | None = None) -> None:
+    console = console or Console()
+    g = result["goal_success"]
+    console.print(
+        f"[bold]{result['goal']}[/] on {result['env']}: goal success {g['rate']:.1%} ± {g['se']:.1%}"
+        f" over {result['episodes']} episodes; length {result['length_mean']:.0f}"
+    )
+    table = Table(title="plan steps (from fresh worlds, no frontier restores)")
+    table.add_column("step")
+    table.add_column("success", justify="right")
+    table.add_column("reached by", justify="right")
+    for name, stat in result["step_success"].items():
+        table.add_row(name, f"{stat['rate']:.1%}", str(stat["episodes"]))
+    console.print(table)
+    top = sorted(result["achievements"].items(), key=lambda kv: -kv[1]["rate"])
+    console.print(
+        "achievements: " + ", ".join(f"{k} {v['rate']:.0%}" for k, v in top if v["rate"] > 0)
+    )

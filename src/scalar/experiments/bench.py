@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.envs.vec import VecEnv, merge_resets
@@ -150,3 +151,86 @@ def run_bench(
         )
     sps = {k: statistics.median(v) for k, v in samples.items()}
     return BenchResult(env_name, num_envs, hidden, steps, sps)
+
+
+def _never_done_table(registry, count: int, max_skills: int):
+    """``count`` distinct skills whose termination (wood >= 1000) can never hold."""
+    from scalar.skills.compile import compile_skills
+    from scalar.skills.schema import SkillSpec
+
+    specs = [
+        SkillSpec.model_validate(
+            {
+                "skill_name": f"Bench Skill {i}",
+                "description": "benchmark skill that never terminates",
+                "gain": {"wood": {"type": "inventory", "expression": "lambda n: n"}},
+            }
+        )
+        for i in range(count)
+    ]
+    return compile_skills(specs, registry, max_skills=max_skills)
+
+
+def run_scalar_bench(
+    env_name: str = "classic",
+    num_envs: int = 1024,
+    hidden: int = 512,
+    steps: int = 32,
+    skill_counts: tuple[int, ...] = (1, 4, 8, 16),
+    rounds: int = 3,
+    log: Callable[[str], None] = lambda _: None,
+) -> dict:
+    """SCALAR training SPS / PPO-FC training SPS, envs spread evenly over k skills.
+
+    Each env is pinned to skill ``env_index % k`` (plans of k never-finishing
+    skills), so the routing sees exactly k experts per batch.
+    """
+    from scalar.rl.chain import PlanArrays
+    from scalar.rl.scalar_learner import ScalarConfig, ScalarLearner
+
+    env = CraftaxEnv(EnvConfig(name=env_name))
+    ppo_cfg = PPOConfig(num_envs=num_envs, num_steps=steps, hidden=hidden)
+    max_plan = max(skill_counts)
+    scalar_cfg = ScalarConfig(max_skills=max(32, max_plan), max_plan=max_plan)
+    key = jax.random.PRNGKey(0)
+    ppo = PPOLearner(env, ppo_cfg, total_frames=10**12)
+    scalar = ScalarLearner(env, ppo_cfg, scalar_cfg, frames_per_skill=10**12)
+    table = _never_done_table(env.registry, max_plan, scalar_cfg.max_skills)
+    states: dict = {"ppo": ppo.init(key)}
+    for k in skill_counts:
+        plan = PlanArrays.build([(i, 1000) for i in range(k)], max_plan)
+        s = scalar.init(key, table, plan, reset_prob=0.9)
+        pinned = jnp.arange(num_envs, dtype=jnp.int32) % k
+        states[k] = s.replace(chain=s.chain.replace(pointer=pinned))
+
+    def call(name):
+        learner = ppo if name == "ppo" else scalar
+        states[name], metrics = learner.update(states[name])
+        jax.block_until_ready(metrics)
+        return learner.derived.frames_per_update
+
+    names = ["ppo", *skill_counts]
+    for name in names:
+        t0 = time.perf_counter()
+        call(name)
+        log(f"compiled/warmed {name} in {time.perf_counter() - t0:.1f}s")
+    samples: dict = {n: [] for n in names}
+    for r in range(rounds):
+        for name in names:
+            t0 = time.perf_counter()
+            frames = call(name)
+            samples[name].append(frames / (time.perf_counter() - t0))
+        log(
+            f"round {r + 1}/{rounds}: " + ", ".join(f"{n} {v[-1]:,.0f}" for n, v in samples.items())
+        )
+    sps = {str(n): statistics.median(v) for n, v in samples.items()}
+    return {
+        "env": env_name,
+        "num_envs": num_envs,
+        "hidden": hidden,
+        "steps_per_call": steps,
+        "compilations": scalar.trace_count,
+        "sps": sps,
+        "ratios": {f"scalar_{k}/ppo": sps[str(k)] / sps["ppo"] for k in skill_counts},
+        "device": jax.devices()[0].device_kind,
+    }

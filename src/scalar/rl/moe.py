@@ -35,8 +35,8 @@ class MoEConfig:
     """Hidden layers in total (shared + expert); the paper's FC uses 4."""
     shared_layers: int = 1
     """Leading hidden layers shared by all skills (0-3, Appendix C.3.3)."""
-    tile: int = 64
-    """Rows per routing tile."""
+    tile: int = 128
+    """Largest rows per routing tile; small batches use smaller tiles (``tile_rows``)."""
     max_active: int | None = None
     """Most distinct skills in one batch (bounds the routing padding); None = max_skills.
     A batch with more distinct skills than this is routed wrongly, so callers that set
@@ -86,11 +86,27 @@ def init_moe(key: jax.Array, cfg: MoEConfig) -> dict:
     }
 
 
+def _groups(rows: int, cfg: MoEConfig) -> int:
+    return min(cfg.max_active or cfg.max_skills, cfg.max_skills, rows)
+
+
+def tile_rows(rows: int, cfg: MoEConfig) -> int:
+    """Tile size for a batch: the padding (groups * tile) stays near a quarter of the rows.
+
+    A power of two between 8 and ``cfg.tile``; static, since ``rows`` is a shape.
+    """
+    target = max(rows // (PADDING_SHARE * _groups(rows, cfg)), 1)
+    tile = 8
+    while tile * 2 <= min(target, cfg.tile):
+        tile *= 2
+    return min(tile, cfg.tile)
+
+
 def padded_rows(rows: int, cfg: MoEConfig) -> int:
     """Static size of the tiled layout for a batch of ``rows`` samples."""
-    groups = min(cfg.max_active or cfg.max_skills, cfg.max_skills, rows)
-    need = rows + groups * (cfg.tile - 1)
-    return -(-need // cfg.tile) * cfg.tile
+    tile = tile_rows(rows, cfg)
+    need = rows + _groups(rows, cfg) * (tile - 1)
+    return -(-need // tile) * tile
 
 
 def route(skill: jnp.ndarray, cfg: MoEConfig) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -99,19 +115,26 @@ def route(skill: jnp.ndarray, cfg: MoEConfig) -> tuple[jnp.ndarray, jnp.ndarray]
     Group e occupies ceil(count_e / tile) whole tiles, groups in expert order.
     """
     rows = skill.shape[0]
-    total = padded_rows(rows, cfg)
+    total, tile = padded_rows(rows, cfg), tile_rows(rows, cfg)
     counts = jnp.bincount(skill, length=cfg.max_skills)  # (E,)
-    tiles_per = -(-counts // cfg.tile)
+    tiles_per = -(-counts // tile)
     tile_end = jnp.cumsum(tiles_per)  # (E,) exclusive end, in tiles
-    group_start = (tile_end - tiles_per) * cfg.tile  # first padded row of each group
+    group_start = (tile_end - tiles_per) * tile  # first padded row of each group
     first_sorted = jnp.cumsum(counts) - counts  # first sorted index of each group
     order = jnp.argsort(skill, stable=True)
     sorted_skill = skill[order]
     rank = jnp.arange(rows) - first_sorted[sorted_skill]
     slot = jnp.zeros((rows,), jnp.int32).at[order].set(group_start[sorted_skill] + rank)
-    tile_ids = jnp.arange(total // cfg.tile)
+    tile_ids = jnp.arange(total // tile)
     tile_expert = jnp.searchsorted(tile_end, tile_ids, side="right")
     return slot, jnp.minimum(tile_expert, cfg.max_skills - 1)
+
+
+GATHER = False
+"""Gather every tile's weights for one batched matmul instead of a scan over tiles."""
+
+PADDING_SHARE = 4
+"""Tiles are sized so that the worst-case padding is about 1/PADDING_SHARE of the rows."""
 
 
 @jax.custom_vjp
@@ -120,9 +143,12 @@ def tiled_matmul(x_tiles, w, b, tile_expert):
 
     A scan over tiles slices one expert's weights at a time: gathering every tile's
     weights up front costs more memory traffic than the matmuls themselves on CPU.
-    The custom backward pass accumulates weight gradients in place in the scan carry
-    (plain autodiff would build a zero (experts, in, out) array for every tile).
+    The custom backward pass sums per-tile weight gradients per expert (plain
+    autodiff would build a zero (experts, in, out) array for every tile).
     """
+
+    if GATHER:
+        return jnp.einsum("tri,tio->tro", x_tiles, w[tile_expert]) + b[tile_expert][:, None]
 
     def one_tile(_, inputs):
         x, expert = inputs
@@ -140,19 +166,22 @@ def _tiled_fwd(x_tiles, w, b, tile_expert):
 def _tiled_bwd(res, g_tiles):
     x_tiles, w, b, tile_expert = res
 
-    def one_tile(carry, inputs):
-        dw, db = carry
-        x, g, expert = inputs
+    def input_grad(_, inputs):
+        g, expert = inputs
         w_e = jax.lax.dynamic_index_in_dim(w, expert, keepdims=False)
-        dw_e = jax.lax.dynamic_index_in_dim(dw, expert, keepdims=False) + x.T @ g
-        db_e = jax.lax.dynamic_index_in_dim(db, expert, keepdims=False) + g.sum(0)
-        dw = jax.lax.dynamic_update_index_in_dim(dw, dw_e, expert, 0)
-        db = jax.lax.dynamic_update_index_in_dim(db, db_e, expert, 0)
-        return (dw, db), g @ w_e.T
+        return None, g @ w_e.T
 
-    (dw, db), dx = jax.lax.scan(
-        one_tile, (jnp.zeros_like(w), jnp.zeros_like(b)), (x_tiles, g_tiles, tile_expert)
-    )
+    if GATHER:
+        dx = jnp.einsum("tro,tio->tri", g_tiles, w[tile_expert])
+    else:
+        dx = jax.lax.scan(input_grad, None, (g_tiles, tile_expert))[1]
+    # Per-tile weight gradients in one batched matmul, summed per expert. Tiles of an
+    # expert are contiguous, and this never carries an (experts, in, out) array
+    # through a loop.
+    dw_tiles = jnp.einsum("tri,tro->tio", x_tiles, g_tiles)
+    experts = w.shape[0]
+    dw = jax.ops.segment_sum(dw_tiles, tile_expert, experts, indices_are_sorted=True)
+    db = jax.ops.segment_sum(g_tiles.sum(1), tile_expert, experts, indices_are_sorted=True)
     return dx, dw, db, None
 
 
@@ -170,9 +199,9 @@ def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig
         x = jnp.tanh(x @ layer["w"] + layer["b"])
     skill = jnp.clip(skill.astype(jnp.int32), 0, cfg.max_skills - 1)
     slot, tile_expert = route(skill, cfg)
-    total = tile_expert.shape[0] * cfg.tile
+    total = padded_rows(skill.shape[0], cfg)
     tiles = jnp.zeros((total, x.shape[-1]), x.dtype).at[slot].set(x)
-    tiles = tiles.reshape(tile_expert.shape[0], cfg.tile, -1)
+    tiles = tiles.reshape(tile_expert.shape[0], total // tile_expert.shape[0], -1)
     for layer in params["experts"]:
         tiles = jnp.tanh(_expert_dense(tiles, layer, tile_expert))
     logits = _expert_dense(tiles, params["actor"], tile_expert).reshape(total, -1)[slot]

@@ -41,8 +41,8 @@ class ScalarConfig:
     """Hidden layers shared by all skills (0-3)."""
     depth: int = 4
     """Hidden layers in total."""
-    tile: int = 64
-    """Routing tile size."""
+    tile: int = 128
+    """Largest routing tile (smaller batches use smaller tiles)."""
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -1,0 +1,219 @@
+"""The SCALAR curriculum (Algorithms 1 and 2): plan, train the first untrained skill with
+its prerequisites, graduate, save the library, repeat until the goal skill is trained.
+
+Host code: it calls the planner and the jitted ScalarLearner, never the reverse.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import jax
+import numpy as np
+
+from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.experiments.library import Library, SkillRecord, load_library, save_library
+from scalar.experiments.rundir import RunDir
+from scalar.experiments.sinks import Sink
+from scalar.planner import plan as make_plan
+from scalar.rl.chain import PlanArrays
+from scalar.rl.config import PPOConfig, derive
+from scalar.rl.scalar_learner import ScalarConfig, ScalarLearner
+from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
+from scalar.skills.compile import compile_skills, skill_index
+from scalar.skills.schema import SkillSpec
+
+
+@dataclass(frozen=True)
+class TrainRunConfig:
+    """What ``scalar train`` resolves its flags into (stored in config.json)."""
+
+    env: EnvConfig
+    ppo: PPOConfig
+    scalar: ScalarConfig
+    goal: str
+    kb_path: str | None = None
+    """None: the bundled (hand-written) KB of the env."""
+    frames_per_skill: int = 100_000_000
+    reset_prob: float = 0.9
+    graduate_at: float = 0.3
+    goal_success: float = 0.99
+    """Goal skills train to this success rate (or until their budget is spent)."""
+    min_attempts: int = 32
+    """Episodes on the target needed before a success rate counts."""
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["algo"] = "scalar"
+        d["derived"] = asdict(derive(self.ppo, self.frames_per_skill))
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainRunConfig:
+        return cls(
+            env=EnvConfig(**d["env"]),
+            ppo=PPOConfig(**d["ppo"]),
+            scalar=ScalarConfig(**d["scalar"]),
+            **{k: d[k] for k in ("goal", "kb_path", "frames_per_skill", "reset_prob",
+                                 "graduate_at", "goal_success", "min_attempts", "seed")},
+        )  # fmt: skip
+
+
+class Analyst(Protocol):
+    """Trajectory analysis seam (§3.4): a refined spec, or None to keep the skill as is."""
+
+    def review(self, spec: SkillSpec, evidence: dict) -> SkillSpec | None: ...
+
+
+class NoOpAnalyst:
+    """Keeps every spec unchanged (the LLM and symbolic analysts land with the LLM layer)."""
+
+    def review(self, spec: SkillSpec, evidence: dict) -> SkillSpec | None:
+        return None
+
+
+def load_run_kb(cfg: TrainRunConfig) -> KnowledgeBase:
+    return load_kb(cfg.kb_path) if cfg.kb_path else load_bundled_kb(cfg.env.name)
+
+
+@dataclass
+class SkillProgress:
+    """Running success statistics of the skill in training."""
+
+    window: int = 8
+    successes: list[float] = field(default_factory=list)
+    attempts: list[float] = field(default_factory=list)
+
+    def add(self, metrics: dict) -> None:
+        self.successes = (self.successes + [float(metrics["target_successes"])])[-self.window :]
+        self.attempts = (self.attempts + [float(metrics["target_attempts"])])[-self.window :]
+
+    @property
+    def count(self) -> float:
+        return sum(self.attempts)
+
+    @property
+    def rate(self) -> float:
+        return sum(self.successes) / self.count if self.count else 0.0
+
+
+def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int):
+    """(target step index, plan steps) for the first untrained skill toward ``goal``."""
+    full = make_plan(kb, goal)
+    for i, step in enumerate(full.steps):
+        if step.skill not in trained:
+            prefix = full.steps[: i + 1]
+            if len(prefix) > max_plan:
+                raise ValueError(f"plan to {step.skill!r} has {len(prefix)} steps > max_plan")
+            return i, prefix, i == len(full.steps) - 1
+    return None, full.steps, True
+
+
+def train_scalar(
+    cfg: TrainRunConfig,
+    run: RunDir,
+    sinks: Sequence[Sink] = (),
+    progress: Callable[[dict], None] | None = None,
+    analyst: Analyst | None = None,
+) -> Library:
+    """Run (or resume) the curriculum in ``run``; returns the final library."""
+    analyst = analyst or NoOpAnalyst()
+    env = CraftaxEnv(cfg.env)
+    learner = ScalarLearner(env, cfg.ppo, cfg.scalar, cfg.frames_per_skill)
+    lib_path = run.path / "library"
+    if lib_path.exists():
+        library = load_library(lib_path)
+        kb = parse_kb(library.kb)
+    else:
+        kb = load_run_kb(cfg)
+        library = Library(learner.network_config, kb.model_dump(mode="json"))
+    registry = env.registry
+    table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
+    ids = skill_index(kb.skills)
+    key = jax.random.PRNGKey(cfg.seed + len(library.records))
+    first = PlanArrays.build([(0, 1)], cfg.scalar.max_plan)
+    state = learner.init(key, table, first, cfg.reset_prob)
+    if library.params is not None:
+        state = state.replace(params=library.params, opt_state=learner.tx.init(library.params))
+    total_frames = sum(r.frames for r in library.records)
+    while True:
+        index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan)
+        if index is None:
+            break
+        target = steps[-1]
+        plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], cfg.scalar.max_plan)
+        state = learner.set_task(state, table, plan)
+        threshold = cfg.goal_success if is_goal else cfg.graduate_at
+        tracker = SkillProgress()
+        start, frames, target_frames = time.perf_counter(), 0, 0.0
+        for _ in range(learner.derived.num_updates):
+            state, metrics = learner.update(state)
+            metrics = jax.device_get(metrics)
+            tracker.add(metrics)
+            frames += learner.derived.frames_per_update
+            target_frames += float(metrics["target_frames"])
+            record = _record(cfg, metrics, target.skill, steps, tracker, frames,
+                             total_frames + frames, start)  # fmt: skip
+            for sink in sinks:
+                sink.write(record)
+            if progress:
+                progress(record)
+            if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
+                break
+        rate = tracker.rate
+        analyst.review(kb.skill(target.skill), {"success_rate": rate})
+        library.records.append(
+            SkillRecord(
+                skill=target.skill,
+                skill_id=ids[target.skill],
+                n=target.n,
+                plan=[(s.skill, s.n) for s in steps],
+                frames=frames,
+                wall_time_s=time.perf_counter() - start,
+                success_rate=rate,
+                graduated=rate >= threshold,
+                target_frame_fraction=target_frames / max(frames, 1),
+            )
+        )
+        total_frames += frames
+        library.params = state.params
+        save_library(lib_path, library)
+        run.set_status("running", frames=total_frames, skills_done=len(library.records))
+    run.set_status(
+        "finished",
+        frames=total_frames,
+        skills_done=len(library.records),
+        compilations=learner.trace_count,
+    )
+    return library
+
+
+def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
+    n = float(metrics["episodes"])
+    per_step_done = np.asarray(metrics["step_done"])[: len(steps)]
+    per_step_fail = np.asarray(metrics["step_failed"])[: len(steps)]
+    tried = per_step_done + per_step_fail
+    now = time.perf_counter()
+    return {
+        "skill": skill,
+        "plan": [f"{s.skill}({s.n})" for s in steps],
+        "frames": total,
+        "skill_frames": frames,
+        "skill_budget": cfg.frames_per_skill,
+        "sps": frames / max(now - start, 1e-9),
+        "success_rate": tracker.rate,
+        "target_frame_fraction": float(metrics["target_frames"]) / float(metrics["frames"]),
+        "step_success": [float(d / t) if t else None for d, t in zip(per_step_done, tried)],
+        "episodes": int(n),
+        "return_mean": float(metrics["return_sum"]) / n if n else None,
+        "loss": {k: float(v) for k, v in metrics["loss"].items()},
+    }
+
+
+def resume_config(run_dir: Path) -> TrainRunConfig:
+    return TrainRunConfig.from_dict(RunDir.open(run_dir).config)
