@@ -1,0 +1,80 @@
+"""scalar train / resume / eval on real Craftax with tiny budgets."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from scalar.cli.main import app
+
+TRUE_KB = str(Path(__file__).parents[1] / "data" / "kb" / "classic_true_recipes.json")
+TINY = ["--num-envs", "8", "--hidden", "16", "--kb", TRUE_KB]
+runner = CliRunner()
+
+
+def _scalar(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "scalar.cli.main", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=os.environ.copy(), **kw)  # fmt: skip
+
+
+def _records(run: Path) -> list[dict]:
+    file = run / "library" / "library.json"
+    return json.loads(file.read_text())["records"] if file.is_file() else []
+
+
+def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
+    run = tmp_path / "run"
+    args = ["train", "--goal", "make_wood_pickaxe", "--frames-per-skill", "30720",
+            "--graduate-at", "1.0", "--out", str(run), *TINY]  # fmt: skip
+    proc = _scalar(*args)
+    deadline = time.time() + 300
+    while not _records(run) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.stdout.read()
+    proc.send_signal(signal.SIGKILL)  # mid-way through the second skill
+    proc.wait()
+    before = _records(run)
+    assert [r["skill"] for r in before] == ["Collect Wood"]
+    assert json.loads((run / "status.json").read_text())["state"] == "running"
+    resumed = _scalar("resume", str(run))
+    output, _ = resumed.communicate(timeout=600)
+    assert resumed.returncode == 0, output
+    after = _records(run)
+    assert [r["skill"] for r in after] == ["Collect Wood", "Place Table", "Make Wood Pickaxe"]
+    assert after[0] == before[0]  # the skill trained before the kill is intact
+    status = json.loads((run / "status.json").read_text())
+    assert status["state"] == "finished" and status["skills_done"] == 3
+    # a finished run cannot be resumed, and eval reads it
+    result = runner.invoke(app, ["resume", str(run)])
+    assert result.exit_code == 2 and "already finished" in result.output
+    result = runner.invoke(app, ["eval", str(run), "--episodes", "4", "--max-steps", "60"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((run / "eval.json").read_text())
+    assert report["goal"] == "make_wood_pickaxe" and len(report["step_success"]) == 3
+    assert set(report["goal_success"]) == {"rate", "se"}
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "--goal", "fly_to_moon"], "fly_to_moon"),
+        (["train", "--goal", "place_table", "--kb", "/no/such.json"], "no such file"),
+        (["train", "--goal", "place_table", "--reset-prob", "1.5"], "--reset-prob"),
+        (["train", "--goal", "place_table", "--frames-per-skill", "0"], "--frames-per-skill"),
+        (["train", "--goal", "place_table", "--shared-layers", "4"], "--shared-layers"),
+        (["train", "--goal", "place_table", "--env", "minecraft"], "unknown env"),
+        (["resume", "/no/such/run"], "cannot resume"),
+    ],
+)
+def test_train_bad_input_is_one_line_exit_2(args, message):
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+    assert len([line for line in result.output.splitlines() if line.strip()]) == 1
