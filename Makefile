@@ -1,10 +1,11 @@
 # Two entry points, each creating the virtual environment when it is absent:
-#   make demo   install, then train PPO-FC on Craftax-Classic (laptop CPU, no API key) and evaluate
+#   make demo   install, then train SCALAR on Craftax-Classic (laptop CPU, no API key) and evaluate
 #   make test   install, then lint and run the test suite
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-DEMO_FRAMES ?= 2000000
+DEMO_GOAL ?= make_wood_pickaxe
+DEMO_FRAMES_PER_SKILL ?= 2000000
 DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 
 .PHONY: demo test lint bench clean-venv
@@ -17,7 +18,7 @@ $(BIN)/.installed: pyproject.toml
 	touch $@
 
 demo: $(BIN)/.installed
-	$(BIN)/scalar baseline ppo-fc --env classic --preset cpu --frames $(DEMO_FRAMES) --out $(DEMO_OUT)
+	$(BIN)/scalar train --env classic --goal $(DEMO_GOAL) --preset cpu --frames-per-skill $(DEMO_FRAMES_PER_SKILL) --out $(DEMO_OUT)
 	$(BIN)/scalar eval $(DEMO_OUT) --episodes 256
 
 test: $(BIN)/.installed

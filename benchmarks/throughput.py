@@ -2,7 +2,8 @@
 
 Usage: python benchmarks/throughput.py [--env classic] [--num-envs 1024 ...] [--hidden 512]
 Prints steps/s and ratios measured in one process; writes benchmarks/results/*.json.
-Targets (issue 2): wrapped/raw_reset >= 0.9 at 1024 envs.
+Targets: wrapped/raw_reset >= 0.9 at 1024 envs (issue 2); with --scalar, SCALAR training
+SPS / PPO-FC training SPS >= 0.85 at 8 skills (issue 4).
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ from datetime import datetime
 from pathlib import Path
 
 from scalar import jaxcache
-from scalar.cli.progress import print_bench
-from scalar.experiments.bench import run_bench
+from scalar.cli.progress import print_bench, print_scalar_bench
+from scalar.experiments.bench import run_bench, run_scalar_bench
 
 
 def main() -> None:
@@ -26,6 +27,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=32)
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--no-ppo", action="store_true")
+    parser.add_argument("--scalar", action="store_true", help="SCALAR vs PPO-FC over 1-16 skills")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     jaxcache.enable()
@@ -34,6 +36,12 @@ def main() -> None:
         res = run_bench(args.env, n, args.hidden, args.steps, args.rounds, not args.no_ppo, print)
         print_bench(res)
         results.append(res.to_dict() | {"machine": platform.machine(), "cpus": _cpus()})
+        if args.scalar:
+            sres = run_scalar_bench(
+                args.env, n, args.hidden, args.steps, rounds=args.rounds, log=print
+            )
+            print_scalar_bench(sres)
+            results.append(sres | {"machine": platform.machine(), "cpus": _cpus()})
     out = args.out or Path(__file__).parent / "results" / (
         f"throughput-{args.env}-{datetime.now():%Y%m%d-%H%M%S}.json"
     )

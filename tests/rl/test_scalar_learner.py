@@ -36,3 +36,14 @@ def test_update_compiles_once_across_plans_and_tables(classic_env):
     m = jax.device_get(metrics)
     assert m["frames"] == 64 and 0 <= m["target_frames"] <= 64
     assert np.isfinite(m["loss"]["total"])
+
+
+def test_plans_beyond_the_routing_bound_are_refused(classic_env):
+    import pytest
+
+    cfg = PPOConfig(num_envs=8, num_steps=8, num_minibatches=2, hidden=16)
+    learner = ScalarLearner(classic_env, cfg, ScalarConfig(max_skills=8, max_plan=4, max_active=2),
+                            frames_per_skill=640)  # fmt: skip
+    with pytest.raises(ValueError, match="3 distinct skills"):
+        learner.check_plan(PlanArrays.build([(0, 1), (1, 1), (2, 1)], 4))
+    learner.check_plan(PlanArrays.build([(0, 1), (1, 1), (0, 2)], 4))  # repeats are fine

@@ -309,6 +309,9 @@ def bench_cmd(
     steps: int = typer.Option(32, help="Steps per timed call."),
     rounds: int = typer.Option(5, help="Timed rounds (median reported)."),
     no_ppo: bool = typer.Option(False, help="Skip the PPO-FC training variant."),
+    scalar: bool = typer.Option(
+        False, "--scalar", help="Also SCALAR training / PPO-FC with envs over 1, 4, 8, 16 skills."
+    ),
     out: Path | None = typer.Option(None, help="Also write results as JSON."),
 ) -> None:
     """Steps per second of raw Craftax, our wrapped env and PPO-FC training; prints ratios."""
@@ -316,8 +319,8 @@ def bench_cmd(
     if any(n <= 0 for n in num_envs) or steps <= 0 or rounds <= 0 or hidden <= 0:
         fail("--num-envs, --steps, --rounds and --hidden must be > 0")
     from scalar import jaxcache
-    from scalar.cli.progress import print_bench
-    from scalar.experiments.bench import run_bench
+    from scalar.cli.progress import print_bench, print_scalar_bench
+    from scalar.experiments.bench import run_bench, run_scalar_bench
 
     jaxcache.enable()
     results = []
@@ -326,6 +329,10 @@ def bench_cmd(
         res = run_bench(env, n, hidden, steps, rounds, not no_ppo, log=console.print)
         print_bench(res)
         results.append(res.to_dict())
+        if scalar:
+            sres = run_scalar_bench(env, n, hidden, steps, rounds=rounds, log=console.print)
+            print_scalar_bench(sres)
+            results.append(sres)
     if out:
         out.write_text(json.dumps(results, indent=2))
 

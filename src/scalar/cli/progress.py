@@ -166,3 +166,19 @@ def print_scalar_eval(result: dict, console: Console | None = None) -> None:
     console.print(
         "achievements: " + ", ".join(f"{k} {v['rate']:.0%}" for k, v in top if v["rate"] > 0)
     )
+
+
+def print_scalar_bench(result: dict, console: Console | None = None) -> None:
+    console = console or Console()
+    table = Table(
+        title=f"SCALAR vs PPO-FC training, {result['num_envs']} envs, width {result['hidden']}"
+    )
+    table.add_column("variant")
+    table.add_column("frames/s", justify="right")
+    table.add_column("÷ PPO-FC", justify="right")
+    ppo = result["sps"]["ppo"]
+    table.add_row("ppo-fc", f"{ppo:,.0f}", "1.000")
+    for k, sps in result["sps"].items():
+        if k != "ppo":
+            table.add_row(f"scalar, {k} skills", f"{sps:,.0f}", f"{sps / ppo:.3f}")
+    console.print(table)

@@ -183,7 +183,8 @@ def run_scalar_bench(
     """SCALAR training SPS / PPO-FC training SPS, envs spread evenly over k skills.
 
     Each env is pinned to skill ``env_index % k`` (plans of k never-finishing
-    skills), so the routing sees exactly k experts per batch.
+    skills), so the routing sees exactly k experts per batch. Each k gets a learner
+    whose routing bound is k, as a run whose goal plan has k distinct skills would.
     """
     from scalar.rl.chain import PlanArrays
     from scalar.rl.scalar_learner import ScalarConfig, ScalarLearner
@@ -194,17 +195,19 @@ def run_scalar_bench(
     scalar_cfg = ScalarConfig(max_skills=max(32, max_plan), max_plan=max_plan)
     key = jax.random.PRNGKey(0)
     ppo = PPOLearner(env, ppo_cfg, total_frames=10**12)
-    scalar = ScalarLearner(env, ppo_cfg, scalar_cfg, frames_per_skill=10**12)
     table = _never_done_table(env.registry, max_plan, scalar_cfg.max_skills)
     states: dict = {"ppo": ppo.init(key)}
+    learners: dict = {"ppo": ppo}
     for k in skill_counts:
+        cfg_k = ScalarConfig(max_skills=scalar_cfg.max_skills, max_plan=max_plan, max_active=k)
+        learners[k] = ScalarLearner(env, ppo_cfg, cfg_k, frames_per_skill=10**12)
         plan = PlanArrays.build([(i, 1000) for i in range(k)], max_plan)
-        s = scalar.init(key, table, plan, reset_prob=0.9)
+        s = learners[k].init(key, table, plan, reset_prob=0.9)
         pinned = jnp.arange(num_envs, dtype=jnp.int32) % k
         states[k] = s.replace(chain=s.chain.replace(pointer=pinned))
 
     def call(name):
-        learner = ppo if name == "ppo" else scalar
+        learner = learners[name]
         states[name], metrics = learner.update(states[name])
         jax.block_until_ready(metrics)
         return learner.derived.frames_per_update
@@ -229,7 +232,7 @@ def run_scalar_bench(
         "num_envs": num_envs,
         "hidden": hidden,
         "steps_per_call": steps,
-        "compilations": scalar.trace_count,
+        "compilations": {str(k): learners[k].trace_count for k in skill_counts},
         "sps": sps,
         "ratios": {f"scalar_{k}/ppo": sps[str(k)] / sps["ppo"] for k in skill_counts},
         "device": jax.devices()[0].device_kind,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -102,6 +102,18 @@ class SkillProgress:
         return sum(self.successes) / self.count if self.count else 0.0
 
 
+def routing_bound(scalar: ScalarConfig, kb: KnowledgeBase, goal: str) -> ScalarConfig:
+    """ScalarConfig with max_active = distinct skills of the goal plan (+2 for refinements).
+
+    Every curriculum plan is a prefix of the goal plan, so this bounds the experts in
+    a batch; a tighter bound means less routing padding.
+    """
+    if scalar.max_active is not None:
+        return scalar
+    distinct = len({s.skill for s in make_plan(kb, goal).steps})
+    return replace(scalar, max_active=min(scalar.max_plan, distinct + 2))
+
+
 def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int):
     """(target step index, plan steps) for the first untrained skill toward ``goal``."""
     full = make_plan(kb, goal)
@@ -124,13 +136,12 @@ def train_scalar(
     """Run (or resume) the curriculum in ``run``; returns the final library."""
     analyst = analyst or NoOpAnalyst()
     env = CraftaxEnv(cfg.env)
-    learner = ScalarLearner(env, cfg.ppo, cfg.scalar, cfg.frames_per_skill)
     lib_path = run.path / "library"
-    if lib_path.exists():
-        library = load_library(lib_path)
-        kb = parse_kb(library.kb)
-    else:
-        kb = load_run_kb(cfg)
+    library = load_library(lib_path) if lib_path.exists() else None
+    kb = parse_kb(library.kb) if library else load_run_kb(cfg)
+    learner = ScalarLearner(env, cfg.ppo, routing_bound(cfg.scalar, kb, cfg.goal),
+                            cfg.frames_per_skill)  # fmt: skip
+    if library is None:
         library = Library(learner.network_config, kb.model_dump(mode="json"))
     registry = env.registry
     table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)

@@ -43,6 +43,9 @@ class ScalarConfig:
     """Hidden layers in total."""
     tile: int = 128
     """Largest routing tile (smaller batches use smaller tiles)."""
+    max_active: int | None = None
+    """Most distinct skills in one plan (routing padding bound); None = max_plan. The
+    curriculum sets it from the goal plan; a plan with more distinct skills is refused."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -96,7 +99,7 @@ class ScalarLearner:
             depth=scalar.depth,
             shared_layers=scalar.shared_layers,
             tile=scalar.tile,
-            max_active=scalar.max_plan,
+            max_active=scalar.max_active or scalar.max_plan,
         )
         self.tx = make_optimizer(ppo.max_grad_norm)
         self.trace_count = 0
@@ -107,6 +110,7 @@ class ScalarLearner:
         return apply_moe(params, obs, skill, self.network_config)
 
     def init(self, key, table: SkillTable, plan: PlanArrays, reset_prob: float) -> ScalarState:
+        self.check_plan(plan)
         table, plan = _own(table), _own(plan)
         net_key, env_key, key = jax.random.split(key, 3)
         params = init_moe(net_key, self.network_config)
@@ -121,8 +125,19 @@ class ScalarLearner:
             update_step=jnp.zeros((), jnp.int32),
         )
 
+    def check_plan(self, plan: PlanArrays) -> None:
+        """Refuse a plan whose distinct skills exceed the routing bound (wrong routing)."""
+        length = int(plan.length)
+        distinct = len(set(jax.device_get(plan.skills)[:length].tolist()))
+        if distinct > self.network_config.max_active:
+            raise ValueError(
+                f"plan has {distinct} distinct skills; this learner routes at most "
+                f"{self.network_config.max_active} (ScalarConfig.max_active)"
+            )
+
     def set_task(self, state: ScalarState, table: SkillTable, plan: PlanArrays) -> ScalarState:
         """Switch to a new plan (and table): fresh worlds, lr schedule restarts."""
+        self.check_plan(plan)
         table, plan = _own(table), _own(plan)
         key, env_key = jax.random.split(state.key)
         return state.replace(
