@@ -37,6 +37,16 @@ def check_env(env: str) -> str:
     return env
 
 
+def _sigterm_as_interrupt() -> None:
+    """Treat SIGTERM (kill, timeout, a cluster scheduler) like Ctrl-C: mark the run."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def _default_out(kind: str, env: str) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{kind}-{env}-{stamp}"
@@ -88,6 +98,7 @@ def baseline_ppo_fc(
         sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
     console.print(f"run directory: [bold]{run.path}[/]")
     progress = TrainProgress(cfg.to_dict()["derived"]["total_frames"], console)
+    _sigterm_as_interrupt()
     try:
         with progress:
             train_baseline(cfg, run, sinks, progress.update)
@@ -153,6 +164,7 @@ def _run_curriculum(cfg, run) -> None:
     jaxcache.enable()
     sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
     console.print(f"run directory: [bold]{run.path}[/]")
+    _sigterm_as_interrupt()
     try:
         with CurriculumView(console) as view:
             library = train_scalar(cfg, run, sinks, view.update)

@@ -6,6 +6,7 @@ Host code: it calls the planner and the jitted ScalarLearner, never the reverse.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -22,6 +23,7 @@ from scalar.experiments.sinks import Sink
 from scalar.planner import plan as make_plan
 from scalar.rl.chain import PlanArrays
 from scalar.rl.config import PPOConfig, derive
+from scalar.rl.moe import init_moe
 from scalar.rl.scalar_learner import ScalarConfig, ScalarLearner
 from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
 from scalar.skills.compile import compile_skills, skill_index
@@ -45,6 +47,8 @@ class TrainRunConfig:
     """Goal skills train to this success rate (or until their budget is spent)."""
     min_attempts: int = 32
     """Episodes on the target needed before a success rate counts."""
+    max_restarts: int = 3
+    """Refinements (restarts) allowed per skill before its spec is kept as is."""
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -60,7 +64,8 @@ class TrainRunConfig:
             ppo=PPOConfig(**d["ppo"]),
             scalar=ScalarConfig(**d["scalar"]),
             **{k: d[k] for k in ("goal", "kb_path", "frames_per_skill", "reset_prob",
-                                 "graduate_at", "goal_success", "min_attempts", "seed")},
+                                 "graduate_at", "goal_success", "min_attempts", "seed")
+               if k in d},
         )  # fmt: skip
 
 
@@ -152,6 +157,7 @@ def train_scalar(
     if library.params is not None:
         state = state.replace(params=library.params, opt_state=learner.tx.init(library.params))
     total_frames = sum(r.frames for r in library.records)
+    restarts: dict[str, int] = {}
     while True:
         index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan)
         if index is None:
@@ -177,7 +183,25 @@ def train_scalar(
             if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
                 break
         rate = tracker.rate
-        analyst.review(kb.skill(target.skill), {"success_rate": rate})
+        spec = kb.skill(target.skill)
+        evidence = {"success_rate": rate, "frames": frames, "plan": [(s.skill, s.n) for s in steps]}
+        refined = analyst.review(spec, evidence)
+        if (
+            refined is not None
+            and refined != spec
+            and restarts.get(spec.skill_name, 0) < cfg.max_restarts
+        ):
+            restarts[spec.skill_name] = restarts.get(spec.skill_name, 0) + 1
+            kb = _replace_skill(kb, refined)
+            library.kb = kb.model_dump(mode="json")
+            _save_spec_version(run, spec, refined, evidence, restarts[spec.skill_name])
+            table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
+            # discard the partly trained policy: fresh expert, same shapes (no recompile)
+            key, sub = jax.random.split(key)
+            fresh = init_moe(sub, learner.network_config)
+            state = state.replace(params=reset_expert(state.params, fresh, ids[spec.skill_name]))
+            total_frames += frames
+            continue
         library.records.append(
             SkillRecord(
                 skill=target.skill,
@@ -189,6 +213,7 @@ def train_scalar(
                 success_rate=rate,
                 graduated=rate >= threshold,
                 target_frame_fraction=target_frames / max(frames, 1),
+                restarts=restarts.get(target.skill, 0),
             )
         )
         total_frames += frames
@@ -202,6 +227,35 @@ def train_scalar(
         compilations=learner.trace_count,
     )
     return library
+
+
+def _replace_skill(kb: KnowledgeBase, spec: SkillSpec) -> KnowledgeBase:
+    skills = tuple(spec if s.skill_name == spec.skill_name else s for s in kb.skills)
+    return kb.model_copy(update={"skills": skills})
+
+
+def reset_expert(params: dict, fresh: dict, skill_id: int) -> dict:
+    """``params`` with expert ``skill_id`` (its layers and heads) replaced by ``fresh``'s."""
+    out = dict(params)
+    for name in ("experts", "actor", "critic"):
+        out[name] = jax.tree.map(lambda p, f: p.at[skill_id].set(f[skill_id]), params[name],
+                                 fresh[name])  # fmt: skip
+    return out
+
+
+def _save_spec_version(run: RunDir, old: SkillSpec, new: SkillSpec, evidence: dict, version: int):
+    """Every spec version is kept in RUN_DIR/specs with the evidence that caused it."""
+    folder = run.path / "specs"
+    folder.mkdir(exist_ok=True)
+    slug = old.skill_name.lower().replace(" ", "_")
+    record = {
+        "skill": old.skill_name,
+        "version": version,
+        "before": old.model_dump(mode="json"),
+        "after": new.model_dump(mode="json"),
+        "evidence": evidence,
+    }
+    (folder / f"{slug}.v{version}.json").write_text(json.dumps(record, indent=2))
 
 
 def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:

@@ -84,6 +84,23 @@ def _make_chunk(env: CraftaxEnv, policy: PolicyFn, chunk: int):
     return run
 
 
+def run_chunks(run, carry, key, cap: int, chunk: int, alive_of, progress=None):
+    """Call the jitted ``run(carry, key)`` (``chunk`` steps each) until no episode is
+    alive or ``cap`` steps have run; returns (carry, steps run)."""
+    episodes = int(alive_of(carry).shape[0])
+    steps = 0
+    while steps < cap:
+        key, chunk_key = jax.random.split(key)
+        carry = run(carry, chunk_key)
+        steps += chunk
+        alive = int(np.asarray(alive_of(carry)).sum())
+        if progress:
+            progress(episodes - alive, episodes, steps)
+        if alive == 0:
+            break
+    return carry, steps
+
+
 def evaluate(
     env_config: EnvConfig,
     policy: PolicyFn,
@@ -114,16 +131,7 @@ def evaluate(
         jnp.zeros((episodes, n_ach), bool),
     )
     run = _make_chunk(env, policy, chunk)
-    steps = 0
-    while steps < cap:
-        key, chunk_key = jax.random.split(key)
-        carry = run(carry, chunk_key)
-        steps += chunk
-        alive = int(np.asarray(carry[2]).sum())
-        if progress:
-            progress(episodes - alive, episodes, steps)
-        if alive == 0:
-            break
+    carry, steps = run_chunks(run, carry, key, cap, chunk, lambda c: c[2], progress)
     _, _, alive, length, ret, ach = jax.device_get(carry)
     length = np.minimum(length, cap)
     counts = ach.sum(0)

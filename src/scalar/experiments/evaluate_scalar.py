@@ -16,7 +16,7 @@ import numpy as np
 
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.envs.vec import VecEnv
-from scalar.experiments.evaluate import rate_with_se
+from scalar.experiments.evaluate import rate_with_se, run_chunks
 from scalar.experiments.library import Library
 from scalar.planner import plan as make_plan
 from scalar.rl.chain import ChainEnv, PlanArrays
@@ -78,16 +78,7 @@ def evaluate_scalar(
         jnp.zeros(episodes, jnp.int32),
         jnp.zeros((episodes, n_ach), bool),
     )
-    done_steps = 0
-    while done_steps < cap:
-        key, sub = jax.random.split(key)
-        carry = run(carry, sub)
-        done_steps += chunk
-        alive_now = int(np.asarray(carry[1]).sum())
-        if progress:
-            progress(episodes - alive_now, episodes, done_steps)
-        if alive_now == 0:
-            break
+    carry, _ = run_chunks(run, carry, key, cap, chunk, lambda c: c[1], progress)
     state, alive, max_ptr, success, length, ach = jax.device_get(carry)
     # still-running episodes are counted with what they achieved so far
     ach = np.where(

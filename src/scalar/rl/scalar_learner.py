@@ -22,7 +22,7 @@ from scalar.envs.craftax import CraftaxEnv
 from scalar.envs.vec import VecEnv
 from scalar.rl.chain import ChainEnv, ChainState, PlanArrays
 from scalar.rl.config import Derived, PPOConfig, derive
-from scalar.rl.learner import PPOHyper, sample_action
+from scalar.rl.learner import PPOHyper, episode_stats, sample_action
 from scalar.rl.moe import MoEConfig, apply_moe, init_moe
 from scalar.rl.ppo import Batch, compute_gae, ppo_loss
 from scalar.rl.update import annealed_lr, make_optimizer, ppo_epochs
@@ -210,7 +210,6 @@ def _own(tree):
 
 def chain_metrics(info, max_plan: int) -> dict[str, jnp.ndarray]:
     """Sums over a (T, N) rollout; the host turns them into rates."""
-    done = info.done.astype(jnp.float32)
     return {
         "frames": jnp.float32(info.done.size),
         "target_frames": info.on_target.sum().astype(jnp.float32),
@@ -218,8 +217,5 @@ def chain_metrics(info, max_plan: int) -> dict[str, jnp.ndarray]:
         "target_attempts": info.reached_end.sum().astype(jnp.float32),
         "step_done": info.step_done.sum((0, 1)).astype(jnp.float32),
         "step_failed": info.step_failed.sum((0, 1)).astype(jnp.float32),
-        "episodes": done.sum(),
-        "return_sum": (done * info.episode_return).sum(),
-        "length_sum": (done * info.episode_length).sum(),
-        "achievement_counts": (done[..., None] * info.achievements).sum((0, 1)),
+        **episode_stats(info.done, info.episode_return, info.episode_length, info.achievements),
     }
