@@ -10,7 +10,6 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Protocol
 
 import jax
@@ -278,7 +277,3 @@ def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
         "return_mean": float(metrics["return_sum"]) / n if n else None,
         "loss": {k: float(v) for k, v in metrics["loss"].items()},
     }
-
-
-def resume_config(run_dir: Path) -> TrainRunConfig:
-    return TrainRunConfig.from_dict(RunDir.open(run_dir).config)

@@ -130,9 +130,6 @@ def route(skill: jnp.ndarray, cfg: MoEConfig) -> tuple[jnp.ndarray, jnp.ndarray]
     return slot, jnp.minimum(tile_expert, cfg.max_skills - 1)
 
 
-GATHER = False
-"""Gather every tile's weights for one batched matmul instead of a scan over tiles."""
-
 PADDING_SHARE = 4
 """Tiles are sized so that the worst-case padding is about 1/PADDING_SHARE of the rows."""
 
@@ -141,14 +138,11 @@ PADDING_SHARE = 4
 def tiled_matmul(x_tiles, w, b, tile_expert):
     """(num_tiles, tile, in) @ w[tile_expert] + b[tile_expert], one expert per tile.
 
-    A scan over tiles slices one expert's weights at a time: gathering every tile's
-    weights up front costs more memory traffic than the matmuls themselves on CPU.
+    A scan over tiles slices one expert's weights at a time: on CPU, gathering every
+    tile's weights for one batched matmul and unrolling the loop were both slower.
     The custom backward pass sums per-tile weight gradients per expert (plain
     autodiff would build a zero (experts, in, out) array for every tile).
     """
-
-    if GATHER:
-        return jnp.einsum("tri,tio->tro", x_tiles, w[tile_expert]) + b[tile_expert][:, None]
 
     def one_tile(_, inputs):
         x, expert = inputs
@@ -171,10 +165,7 @@ def _tiled_bwd(res, g_tiles):
         w_e = jax.lax.dynamic_index_in_dim(w, expert, keepdims=False)
         return None, g @ w_e.T
 
-    if GATHER:
-        dx = jnp.einsum("tro,tio->tri", g_tiles, w[tile_expert])
-    else:
-        dx = jax.lax.scan(input_grad, None, (g_tiles, tile_expert))[1]
+    dx = jax.lax.scan(input_grad, None, (g_tiles, tile_expert))[1]
     # Per-tile weight gradients in one batched matmul, summed per expert. Tiles of an
     # expert are contiguous, and this never carries an (experts, in, out) array
     # through a loop.
