@@ -94,14 +94,13 @@ def feasible_kbs(draw) -> KnowledgeBase:
         skills.append(draw(_skill(key, list(order[:i]), f"Make {i} {key.split(':')[-1]}")))
         if draw(st.integers(0, 4)) == 0:  # an alternative producer of the same key
             skills.append(draw(_skill(key, list(order[:i]), f"Alt {i} {key.split(':')[-1]}")))
-    data = {
-        "schema_version": 1,
-        "env": "classic",
-        "tutorial": "t",
-        "provenance": "hypothesis",
-        "skills": skills,
-    }
-    return KnowledgeBase.model_validate(data)
+    return _kb(skills)
+
+
+def _kb(skills: list[dict[str, Any]]) -> KnowledgeBase:
+    """A generated Classic KB around ``skills``."""
+    data = {"schema_version": 1, "env": "classic", "tutorial": "t", "provenance": "hypothesis"}
+    return KnowledgeBase.model_validate({**data, "skills": skills})
 
 
 @st.composite
@@ -135,11 +134,4 @@ def heavy_chains(draw) -> KnowledgeBase:
             requirements[resource] = consumption[resource] = f"lambda n: {amount}"
         skills.append({"skill_name": f"Make {tool}", "gain": _gain(tool, False),
                        "requirements": requirements, "consumption": consumption})  # fmt: skip
-    data = {
-        "schema_version": 1,
-        "env": "classic",
-        "tutorial": "t",
-        "provenance": "hypothesis",
-        "skills": skills,
-    }
-    return KnowledgeBase.model_validate(data)
+    return _kb(skills)
