@@ -6,7 +6,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
+from scalar.analysis.analyst import Revision
 from scalar.envs.craftax import EnvConfig
+from scalar.experiments.analysis_loop import AnalysisConfig
 from scalar.experiments.curriculum import TrainRunConfig, reset_expert, train_scalar
 from scalar.experiments.rundir import RunDir
 from scalar.rl.config import PPOConfig
@@ -28,31 +30,39 @@ def test_reset_expert_replaces_only_that_expert():
 
 
 class RefineOnce:
-    """Scripted analyst: the first review of Collect Wood raises its count by one."""
+    """Scripted analyst: the first review of Collect Wood edits its description."""
+
+    name = "scripted"
 
     def __init__(self):
         self.reviews = []
 
-    def review(self, spec, evidence):
-        self.reviews.append((spec.skill_name, evidence["success_rate"]))
+    def review(self, spec, kb, evidence):
+        self.reviews.append((spec.skill_name, evidence.kind))
         if spec.skill_name == "Collect Wood" and len(self.reviews) == 1:
-            return spec.model_copy(update={"description": spec.description + " (refined)"})
+            new = spec.model_copy(update={"description": spec.description + " (refined)"})
+            return Revision(new, self.name, ("scripted",))
         return None
 
 
 def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path):
     ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
+    # never graduates and always gets failure analysis: a review per skill, whatever happens
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     cfg = TrainRunConfig(EnvConfig("classic"), ppo, ScalarConfig(max_skills=24, max_plan=4),
-                         goal="place_table", kb_path=TRUE_KB, frames_per_skill=8 * 16 * 3)  # fmt: skip
+                         goal="place_table", kb_path=TRUE_KB, frames_per_skill=8 * 16 * 3,
+                         graduate_at=1.0, analysis=analysis)  # fmt: skip
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
     analyst = RefineOnce()
     library = train_scalar(cfg, run, analyst=analyst)
-    assert [name for name, _ in analyst.reviews] == ["Collect Wood", "Collect Wood", "Place Table"]
+    # reviewed at first success, or at the end of a budget below 2% success
+    assert [name for name, _ in analyst.reviews[:2]] == ["Collect Wood", "Collect Wood"]
     assert [(r.skill, r.restarts) for r in library.records] == [("Collect Wood", 1),
                                                                  ("Place Table", 0)]  # fmt: skip
     version = json.loads((run.path / "specs" / "collect_wood.v1.json").read_text())
     assert version["after"]["description"].endswith("(refined)")
-    assert "success_rate" in version["evidence"]
+    assert version["evidence"]["kind"] == analyst.reviews[0][1]
+    assert version["analyst"] == "scripted" and "evidence_text" in version
     saved = json.loads((run.path / "library" / "library.json").read_text())
     wood = next(s for s in saved["kb"]["skills"] if s["skill_name"] == "Collect Wood")
     assert wood["description"].endswith("(refined)")

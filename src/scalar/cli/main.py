@@ -112,7 +112,7 @@ def baseline_ppo_fc(
 
 
 def _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate_at,
-                   shared_layers, num_envs, hidden, seed):  # fmt: skip
+                   shared_layers, num_envs, hidden, seed, analysis, llm):  # fmt: skip
     from scalar.envs.craftax import EnvConfig
     from scalar.experiments.curriculum import TrainRunConfig, load_run_kb
     from scalar.planner import PlanningError, parse_goal
@@ -138,7 +138,7 @@ def _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate
         cfg = TrainRunConfig(
             EnvConfig(name=env), ppo, ScalarConfig(shared_layers=shared_layers), goal,
             str(kb.absolute()) if kb else None, frames_per_skill, reset_prob, graduate_at,
-            seed=seed,
+            seed=seed, analysis=analysis, llm=llm,
         )  # fmt: skip
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:
@@ -183,6 +183,28 @@ def _run_curriculum(cfg, run) -> None:
     console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
 
 
+def _llm_settings(spec, base_url, offline, budget_usd, cache):
+    """Check the --llm flags (and that a key exists) before anything is created."""
+    from scalar.experiments.analysts import LLMSettings
+    from scalar.llm import default_llm_spec, parse_llm_spec
+
+    spec = spec or default_llm_spec()
+    try:
+        provider, _ = parse_llm_spec(spec)
+    except ValueError as err:
+        fail(str(err))
+    if budget_usd is not None and budget_usd < 0:
+        fail(f"--llm-budget-usd must be >= 0, got {budget_usd}")
+    if provider != "none" and not (base_url or offline):
+        variable = {"openai": "OPENAI_API_KEY", "anthropic": "ANTHROPIC_API_KEY"}[provider]
+        import os
+
+        if not os.environ.get(variable) and not os.environ.get("OPENAI_BASE_URL"):
+            fail(f"--llm {spec}: {variable} is not set (or pass --llm-base-url)")
+    return LLMSettings(spec, base_url, offline, budget_usd,
+                       str(cache.absolute()) if cache else None)  # fmt: skip
+
+
 @app.command("train")
 def train_cmd(
     env: str = typer.Option("classic", help="classic or craftax."),
@@ -197,12 +219,28 @@ def train_cmd(
     hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
     seed: int = typer.Option(0, help="Random seed."),
     out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
+    analysis: bool = typer.Option(
+        True, "--analysis/--no-analysis", help="Trajectory analysis (off: the ablation)."
+    ),
+    analysis_k: int = typer.Option(10, help="Successful executions per analysis (paper: 10)."),
+    llm: str | None = typer.Option(
+        None, help="none, openai:MODEL or anthropic:MODEL (default: none unless a key is set)."
+    ),
+    llm_base_url: str | None = typer.Option(None, help="OpenAI-compatible server URL."),
+    llm_offline: bool = typer.Option(False, help="Replay from the LLM cache; never call."),
+    llm_budget_usd: float | None = typer.Option(None, help="Refuse calls past this spend."),
+    llm_cache: Path | None = typer.Option(None, help="LLM cache (default: RUN_DIR)."),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
+    from scalar.experiments.analysis_loop import AnalysisConfig
     from scalar.experiments.rundir import RunDir, RunDirError
 
+    if analysis_k <= 0:
+        fail(f"--analysis-k must be > 0, got {analysis_k}")
+    settings = _llm_settings(llm, llm_base_url, llm_offline, llm_budget_usd, llm_cache)
     cfg = _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate_at,
-                         shared_layers, num_envs, hidden, seed)  # fmt: skip
+                         shared_layers, num_envs, hidden, seed,
+                         AnalysisConfig(enabled=analysis, k=analysis_k), settings)  # fmt: skip
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())
     except RunDirError as err:

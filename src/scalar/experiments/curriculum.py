@@ -6,16 +6,17 @@ Host code: it calls the planner and the jitted ScalarLearner, never the reverse.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
-from typing import Protocol
 
 import jax
 import numpy as np
 
+from scalar.analysis.analyst import Analyst
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.experiments.analysis_loop import AnalysisConfig, TrajectoryAnalysis, replace_skill
+from scalar.experiments.analysts import LLMSettings, build_analyst
 from scalar.experiments.library import Library, SkillRecord, load_library, save_library
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
@@ -26,7 +27,6 @@ from scalar.rl.moe import init_moe
 from scalar.rl.scalar_learner import ScalarConfig, ScalarLearner
 from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
 from scalar.skills.compile import compile_skills, skill_index
-from scalar.skills.schema import SkillSpec
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,8 @@ class TrainRunConfig:
     max_restarts: int = 3
     """Refinements (restarts) allowed per skill before its spec is kept as is."""
     seed: int = 0
+    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+    llm: LLMSettings = field(default_factory=LLMSettings)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -62,23 +64,12 @@ class TrainRunConfig:
             env=EnvConfig(**d["env"]),
             ppo=PPOConfig(**d["ppo"]),
             scalar=ScalarConfig(**d["scalar"]),
+            analysis=AnalysisConfig(**d.get("analysis", {})),
+            llm=LLMSettings(**d.get("llm", {})),
             **{k: d[k] for k in ("goal", "kb_path", "frames_per_skill", "reset_prob",
-                                 "graduate_at", "goal_success", "min_attempts", "seed")
+                                 "graduate_at", "goal_success", "min_attempts", "max_restarts", "seed")
                if k in d},
         )  # fmt: skip
-
-
-class Analyst(Protocol):
-    """Trajectory analysis seam (§3.4): a refined spec, or None to keep the skill as is."""
-
-    def review(self, spec: SkillSpec, evidence: dict) -> SkillSpec | None: ...
-
-
-class NoOpAnalyst:
-    """Keeps every spec unchanged (the LLM and symbolic analysts land with the LLM layer)."""
-
-    def review(self, spec: SkillSpec, evidence: dict) -> SkillSpec | None:
-        return None
 
 
 def load_run_kb(cfg: TrainRunConfig) -> KnowledgeBase:
@@ -130,6 +121,14 @@ def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int):
     return None, full.steps, True
 
 
+@dataclass
+class _SkillRun:
+    """Bookkeeping of the skill in training, across replans of its prerequisites."""
+
+    spent_updates: int = 0
+    analyzed: bool = False
+
+
 def train_scalar(
     cfg: TrainRunConfig,
     run: RunDir,
@@ -138,8 +137,9 @@ def train_scalar(
     analyst: Analyst | None = None,
 ) -> Library:
     """Run (or resume) the curriculum in ``run``; returns the final library."""
-    analyst = analyst or NoOpAnalyst()
     env = CraftaxEnv(cfg.env)
+    registry = env.registry
+    analyst = analyst or build_analyst(cfg.llm, cfg.analysis.enabled, registry, run.path)
     lib_path = run.path / "library"
     library = load_library(lib_path) if lib_path.exists() else None
     kb = parse_kb(library.kb) if library else load_run_kb(cfg)
@@ -147,7 +147,7 @@ def train_scalar(
                             cfg.frames_per_skill)  # fmt: skip
     if library is None:
         library = Library(learner.network_config, kb.model_dump(mode="json"))
-    registry = env.registry
+    analysis = TrajectoryAnalysis(learner, analyst, registry, cfg.analysis, run)
     table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
     ids = skill_index(kb.skills)
     key = jax.random.PRNGKey(cfg.seed + len(library.records))
@@ -157,21 +157,25 @@ def train_scalar(
         state = state.replace(params=library.params, opt_state=learner.tx.init(library.params))
     total_frames = sum(r.frames for r in library.records)
     restarts: dict[str, int] = {}
+    runs: dict[str, _SkillRun] = {}
     while True:
         index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan)
         if index is None:
             break
         target = steps[-1]
+        skill_run = runs.setdefault(target.skill, _SkillRun())
         plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], cfg.scalar.max_plan)
         state = learner.set_task(state, table, plan)
         threshold = cfg.goal_success if is_goal else cfg.graduate_at
         tracker = SkillProgress()
         start, frames, target_frames = time.perf_counter(), 0, 0.0
-        for _ in range(learner.derived.num_updates):
+        outcome = None
+        for _ in range(learner.derived.num_updates - skill_run.spent_updates):
             state, metrics = learner.update(state)
             metrics = jax.device_get(metrics)
             tracker.add(metrics)
             frames += learner.derived.frames_per_update
+            skill_run.spent_updates += 1
             target_frames += float(metrics["target_frames"])
             record = _record(cfg, metrics, target.skill, steps, tracker, frames,
                              total_frames + frames, start)  # fmt: skip
@@ -179,27 +183,32 @@ def train_scalar(
                 sink.write(record)
             if progress:
                 progress(record)
+            if cfg.analysis.enabled and not skill_run.analyzed and metrics["target_successes"] > 0:
+                skill_run.analyzed = True
+                context = {"success_rate": tracker.rate, "frames": frames}
+                outcome = analysis.on_success(state, kb, steps, library.trained, context)
+                if outcome.changed:
+                    break
             if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
                 break
-        rate = tracker.rate
-        spec = kb.skill(target.skill)
-        evidence = {"success_rate": rate, "frames": frames, "plan": [(s.skill, s.n) for s in steps]}
-        refined = analyst.review(spec, evidence)
-        if (
-            refined is not None
-            and refined != spec
-            and restarts.get(spec.skill_name, 0) < cfg.max_restarts
-        ):
-            restarts[spec.skill_name] = restarts.get(spec.skill_name, 0) + 1
-            kb = _replace_skill(kb, refined)
+        spent = skill_run.spent_updates >= learner.derived.num_updates
+        if (outcome is None or not outcome.changed) and cfg.analysis.enabled and spent \
+                and tracker.rate < cfg.analysis.failure_below:  # fmt: skip
+            context = {"success_rate": tracker.rate, "frames": frames}
+            outcome = analysis.on_failure(state, kb, steps, context)
+        total_frames += frames
+        if outcome is not None and _apply_outcome(outcome, target.skill, restarts, cfg):
+            kb = outcome.kb
+            if outcome.target is not None:
+                runs[target.skill] = _SkillRun()
+                # discard the partly trained policy: fresh expert, same shapes (no recompile)
+                key, sub = jax.random.split(key)
+                fresh = init_moe(sub, learner.network_config)
+                state = state.replace(params=reset_expert(state.params, fresh, ids[target.skill]))
             library.kb = kb.model_dump(mode="json")
-            _save_spec_version(run, spec, refined, evidence, restarts[spec.skill_name])
             table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
-            # discard the partly trained policy: fresh expert, same shapes (no recompile)
-            key, sub = jax.random.split(key)
-            fresh = init_moe(sub, learner.network_config)
-            state = state.replace(params=reset_expert(state.params, fresh, ids[spec.skill_name]))
-            total_frames += frames
+            save_library(lib_path, library)
+            run.set_status("running", frames=total_frames, skills_done=len(library.records))
             continue
         library.records.append(
             SkillRecord(
@@ -209,13 +218,12 @@ def train_scalar(
                 plan=[(s.skill, s.n) for s in steps],
                 frames=frames,
                 wall_time_s=time.perf_counter() - start,
-                success_rate=rate,
-                graduated=rate >= threshold,
+                success_rate=tracker.rate,
+                graduated=tracker.rate >= threshold,
                 target_frame_fraction=target_frames / max(frames, 1),
                 restarts=restarts.get(target.skill, 0),
             )
         )
-        total_frames += frames
         library.params = state.params
         save_library(lib_path, library)
         run.set_status("running", frames=total_frames, skills_done=len(library.records))
@@ -228,9 +236,20 @@ def train_scalar(
     return library
 
 
-def _replace_skill(kb: KnowledgeBase, spec: SkillSpec) -> KnowledgeBase:
-    skills = tuple(spec if s.skill_name == spec.skill_name else s for s in kb.skills)
-    return kb.model_copy(update={"skills": skills})
+def _apply_outcome(outcome, skill: str, restarts: dict[str, int], cfg: TrainRunConfig) -> bool:
+    """Fold an analysis outcome into ``outcome.kb``; True when the KB changed.
+
+    A target revision counts against the skill's restart limit; past it, the revision
+    is logged (RUN_DIR/specs) but the spec is kept.
+    """
+    changed = bool(outcome.prerequisites)
+    if outcome.target is not None and restarts.get(skill, 0) < cfg.max_restarts:
+        restarts[skill] = restarts.get(skill, 0) + 1
+        outcome.kb = replace_skill(outcome.kb, outcome.target.spec)
+        changed = True
+    else:
+        outcome.target = None
+    return changed
 
 
 def reset_expert(params: dict, fresh: dict, skill_id: int) -> dict:
@@ -240,21 +259,6 @@ def reset_expert(params: dict, fresh: dict, skill_id: int) -> dict:
         out[name] = jax.tree.map(lambda p, f: p.at[skill_id].set(f[skill_id]), params[name],
                                  fresh[name])  # fmt: skip
     return out
-
-
-def _save_spec_version(run: RunDir, old: SkillSpec, new: SkillSpec, evidence: dict, version: int):
-    """Every spec version is kept in RUN_DIR/specs with the evidence that caused it."""
-    folder = run.path / "specs"
-    folder.mkdir(exist_ok=True)
-    slug = old.skill_name.lower().replace(" ", "_")
-    record = {
-        "skill": old.skill_name,
-        "version": version,
-        "before": old.model_dump(mode="json"),
-        "after": new.model_dump(mode="json"),
-        "evidence": evidence,
-    }
-    (folder / f"{slug}.v{version}.json").write_text(json.dumps(record, indent=2))
 
 
 def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:

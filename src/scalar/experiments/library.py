@@ -62,9 +62,10 @@ def save_library(path: Path, library: Library) -> None:
     tmp = path.with_name(f".tmp-{path.name}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    ckpt = ocp.StandardCheckpointer()
-    ckpt.save(tmp / "params", jax.device_get(library.params))
-    ckpt.wait_until_finished()
+    if library.params is not None:  # None: no skill trained yet, only the KB changed
+        ckpt = ocp.StandardCheckpointer()
+        ckpt.save(tmp / "params", jax.device_get(library.params))
+        ckpt.wait_until_finished()
     meta = {
         "format_version": LIBRARY_FORMAT,
         "moe": library.moe.to_dict(),
@@ -85,11 +86,15 @@ def load_library(path: Path) -> Library:
 
     path = Path(path).absolute()
     meta_file = path / "library.json"
-    if not meta_file.is_file() or not (path / "params").is_dir():
+    if not meta_file.is_file():
         raise CheckpointError(f"{path} is not a complete skill library")
     meta = json.loads(meta_file.read_text())
+    if meta["records"] and not (path / "params").is_dir():
+        raise CheckpointError(f"{path} is not a complete skill library (no params)")
     if meta.get("format_version") != LIBRARY_FORMAT:
         raise CheckpointError(f"{path}: library format {meta.get('format_version')!r} unsupported")
     records = [SkillRecord(**{**r, "plan": [tuple(p) for p in r["plan"]]}) for r in meta["records"]]
-    params = ocp.StandardCheckpointer().restore(path / "params")
+    params = None
+    if (path / "params").is_dir():
+        params = ocp.StandardCheckpointer().restore(path / "params")
     return Library(MoEConfig(**meta["moe"]), meta["kb"], records, params)

@@ -123,6 +123,33 @@ class ChainEnv:
             frontier=Frontier(vstate.env_state, vstate.obs, vstate.z, jnp.zeros((n,), bool)),
         )
 
+    def restart(self, key, state: ChainState, table: SkillTable, plan: PlanArrays,
+                reset_prob: jnp.ndarray) -> ChainState:  # fmt: skip
+        """Every env begins a new episode, as at an episode end: its saved frontier with
+        probability ``reset_prob``, else a fresh world. Saved frontiers are kept.
+
+        Recordings start here, so every execution they hold has a known start.
+        """
+        reset_key, coin_key = jax.random.split(key)
+        fresh = self.reset(reset_key, table, plan)
+        front = state.frontier
+        restore = front.valid & (jax.random.uniform(coin_key, (self.num_envs,)) < reset_prob)
+        vec = fresh.vec.replace(
+            env_state=jax.tree.map(
+                lambda f, s: jnp.where(restore.reshape((-1,) + (1,) * (f.ndim - 1)), s, f),
+                fresh.vec.env_state,
+                front.env_state,
+            ),
+            obs=jnp.where(restore[:, None], front.obs, fresh.vec.obs),
+            z=jnp.where(restore[:, None], front.z, fresh.vec.z),
+        )
+        return ChainState(
+            vec=vec,
+            pointer=jnp.where(restore, plan.target_index, fresh.pointer),
+            restored=restore,
+            frontier=front,
+        )
+
     def active_skill(self, state: ChainState, plan: PlanArrays) -> jnp.ndarray:
         index = jnp.minimum(state.pointer, plan.length - 1)
         return plan.skills[index]
@@ -130,6 +157,15 @@ class ChainEnv:
     def step(self, key, state: ChainState, actions, table: SkillTable, plan: PlanArrays,
              reset_prob: jnp.ndarray):  # fmt: skip
         """One step of every env; returns (ChainState, ChainInfo)."""
+        new_state, info, _ = self.step_observed(key, state, actions, table, plan, reset_prob)
+        return new_state, info
+
+    def step_observed(self, key, state: ChainState, actions, table: SkillTable,
+                      plan: PlanArrays, reset_prob: jnp.ndarray):  # fmt: skip
+        """``step``, also returning z after the step and before any reset: (N, D).
+
+        Trajectory recording needs it: the z of a finished episode's last step.
+        """
         step_key, pool_key, coin_key = jax.random.split(key, 3)
         target = plan.target_index
         ptr = jnp.minimum(state.pointer, target)
@@ -183,4 +219,4 @@ class ChainEnv:
             restored=jnp.where(done, restore, state.restored),
             frontier=frontier,
         )
-        return new_state, info
+        return new_state, info, z_next
