@@ -82,3 +82,19 @@ def test_baseline_refuses_to_overwrite_a_run(tiny_run):
     result = runner.invoke(app, ["baseline", "ppo-fc", "--frames", "10", "--out", str(tiny_run)])
     assert result.exit_code == 2 and "not empty" in result.output
     assert (tiny_run / "config.json").read_text() == before
+
+
+def test_history_lists_each_corrected_count(tmp_path):
+    run = tmp_path / "run"
+    (run / "specs").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    version = {"skill": "Place Table", "version": 1, "analyst": "symbolic",
+               "diff": {"consumption": {"wood": ["lambda n: 4", "lambda n: 2"]}},
+               "evidence": {"kind": "success", "executions": [{}] * 10}}  # fmt: skip
+    (run / "specs" / "place_table.v1.json").write_text(json.dumps(version))
+    result = runner.invoke(app, ["history", str(run)])
+    assert result.exit_code == 0, result.output
+    assert "Place Table" in result.output and "lambda n: 4" in result.output
+    assert "lambda n: 2" in result.output and "success, 10 executions" in result.output
+    result = runner.invoke(app, ["history", str(tmp_path / "nothing")])
+    assert result.exit_code == 2 and "not a run directory" in result.output

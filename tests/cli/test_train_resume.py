@@ -31,7 +31,7 @@ def _records(run: Path) -> list[dict]:
 
 def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
     run = tmp_path / "run"
-    args = ["train", "--goal", "make_wood_pickaxe", "--frames-per-skill", "30720",
+    args = ["train", "--goal", "make_wood_pickaxe", "--frames-per-skill", "30720", "--no-analysis",
             "--graduate-at", "1.0", "--out", str(run), *TINY]  # fmt: skip
     proc = _scalar(*args)
     deadline = time.time() + 300

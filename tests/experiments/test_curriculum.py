@@ -30,7 +30,7 @@ def test_reset_expert_replaces_only_that_expert():
 
 
 class RefineOnce:
-    """Scripted analyst: the first review of Collect Wood edits its description."""
+    """Scripted analyst: the first review of each skill edits its description."""
 
     name = "scripted"
 
@@ -38,8 +38,9 @@ class RefineOnce:
         self.reviews = []
 
     def review(self, spec, kb, evidence):
+        first = spec.skill_name not in {name for name, _ in self.reviews}
         self.reviews.append((spec.skill_name, evidence.kind))
-        if spec.skill_name == "Collect Wood" and len(self.reviews) == 1:
+        if first:
             new = spec.model_copy(update={"description": spec.description + " (refined)"})
             return Revision(new, self.name, ("scripted",))
         return None
@@ -56,9 +57,11 @@ def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path):
     analyst = RefineOnce()
     library = train_scalar(cfg, run, analyst=analyst)
     # reviewed at first success, or at the end of a budget below 2% success
-    assert [name for name, _ in analyst.reviews[:2]] == ["Collect Wood", "Collect Wood"]
+    names = [name for name, _ in analyst.reviews]
+    assert names[:2] == ["Collect Wood", "Collect Wood"] and names.count("Place Table") >= 2
+    # Place Table restarts after Collect Wood is trained: the library is saved with params
     assert [(r.skill, r.restarts) for r in library.records] == [("Collect Wood", 1),
-                                                                 ("Place Table", 0)]  # fmt: skip
+                                                                 ("Place Table", 1)]  # fmt: skip
     version = json.loads((run.path / "specs" / "collect_wood.v1.json").read_text())
     assert version["after"]["description"].endswith("(refined)")
     assert version["evidence"]["kind"] == analyst.reviews[0][1]

@@ -267,6 +267,28 @@ def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted SCALAR r
     _run_curriculum(cfg, run)
 
 
+@app.command("history")
+def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory.")) -> None:
+    """The counts trajectory analysis corrected in a run, before and after (cf. Figure 3)."""
+    from rich.table import Table
+
+    from scalar.experiments.spec_history import count_changes
+
+    if not (run_dir / "config.json").is_file():
+        fail(f"{run_dir} is not a run directory (no config.json)")
+    rows = count_changes(run_dir)
+    if not rows:
+        console.print(f"no spec was revised in {run_dir}")
+        return
+    table = Table(title=f"spec revisions in {run_dir}")
+    for column in ("skill", "v", "field", "factor", "before", "after", "analyst", "evidence"):
+        table.add_column(column)
+    for r in rows:
+        table.add_row(r.skill, str(r.version), r.field, r.factor, r.before or "-", r.after or "-",
+                      r.analyst, r.evidence)  # fmt: skip
+    Console(width=None if sys.stdout.isatty() else 160).print(table)
+
+
 @app.command("eval")
 def eval_cmd(
     run_dir: Path | None = typer.Argument(None, help="A finished run directory."),

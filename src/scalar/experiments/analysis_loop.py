@@ -20,6 +20,8 @@ from scalar.analysis.analyst import Analyst, Evidence, Revision
 from scalar.analysis.extract import concat, extract
 from scalar.analysis.trajectory import Execution, render_many
 from scalar.experiments.rundir import RunDir
+from scalar.planner import PlanningError
+from scalar.planner import plan as make_plan
 from scalar.rl.record import make_recorder
 from scalar.skills.schema import KnowledgeBase, SkillSpec
 
@@ -61,9 +63,10 @@ class Outcome:
 class TrajectoryAnalysis:
     """Records executions with the learner's policy and hands them to an analyst."""
 
-    def __init__(self, learner, analyst: Analyst, registry, cfg: AnalysisConfig, run: RunDir):
+    def __init__(self, learner, analyst: Analyst, registry, cfg: AnalysisConfig, run: RunDir,
+                 goal: str):  # fmt: skip
         self.learner, self.analyst, self.registry = learner, analyst, registry
-        self.cfg, self.run = cfg, run
+        self.cfg, self.run, self.goal = cfg, run, goal
         self._record = None
         self.reviewed: set[tuple[str, str]] = set()
         """(skill, spec json) already reviewed as a trained prerequisite."""
@@ -123,10 +126,10 @@ class TrajectoryAnalysis:
         target = steps[-1]
         fails = tuple(e for e in found[len(steps) - 1] if not e.success)
         outcome = Outcome(kb)
-        if fails:
-            plan = tuple((s.skill, s.n) for s in steps)
-            evidence = Evidence("failure", target.skill, target.n, fails, plan=plan, **context)
-            outcome.target = self._review(kb.skill(target.skill), kb, evidence)
+        plan = tuple((s.skill, s.n) for s in steps)
+        # reviewed even with no failed execution seen: then the target was never reached
+        evidence = Evidence("failure", target.skill, target.n, fails, plan=plan, **context)
+        outcome.target = self._review(kb.skill(target.skill), kb, evidence)
         return outcome
 
     def _review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence):
@@ -134,10 +137,23 @@ class TrajectoryAnalysis:
         if revision is None or revision.spec == spec:
             self._log(spec, None, evidence)
             return None
+        problem = self._unplannable(replace_skill(kb, revision.spec))
+        if problem:
+            self._log(spec, None, evidence, refused=f"goal {self.goal!r} unplannable: {problem}")
+            return None
         self._save_version(spec, revision, evidence)
         return revision
 
-    def _log(self, spec: SkillSpec, revision: Revision | None, evidence: Evidence) -> None:
+    def _unplannable(self, kb: KnowledgeBase) -> str | None:
+        """Why ``kb`` can no longer reach the goal (e.g. a cycle), or None."""
+        try:
+            make_plan(kb, self.goal)
+        except (PlanningError, ValueError) as err:
+            return str(err).splitlines()[0]
+        return None
+
+    def _log(self, spec: SkillSpec, revision: Revision | None, evidence: Evidence,
+             refused: str | None = None) -> None:  # fmt: skip
         line = {
             "skill": spec.skill_name,
             "kind": evidence.kind,
@@ -147,6 +163,8 @@ class TrajectoryAnalysis:
             "changed": revision is not None,
             "reasons": list(revision.reasons) if revision else [],
         }
+        if refused:
+            line["refused"] = refused
         with (self.run.path / "analysis.jsonl").open("a") as f:
             f.write(json.dumps(line) + "\n")
 

@@ -147,7 +147,7 @@ def train_scalar(
                             cfg.frames_per_skill)  # fmt: skip
     if library is None:
         library = Library(learner.network_config, kb.model_dump(mode="json"))
-    analysis = TrajectoryAnalysis(learner, analyst, registry, cfg.analysis, run)
+    analysis = TrajectoryAnalysis(learner, analyst, registry, cfg.analysis, run, cfg.goal)
     table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
     ids = skill_index(kb.skills)
     key = jax.random.PRNGKey(cfg.seed + len(library.records))
@@ -224,7 +224,7 @@ def train_scalar(
                 restarts=restarts.get(target.skill, 0),
             )
         )
-        library.params = state.params
+        library.params = jax.device_get(state.params)  # a host copy: updates donate state
         save_library(lib_path, library)
         run.set_status("running", frames=total_frames, skills_done=len(library.records))
     run.set_status(
