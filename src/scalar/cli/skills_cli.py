@@ -132,12 +132,169 @@ def schema_command(
     typer.echo(json.dumps(schema, indent=2))
 
 
+def _sidecars(out: Path) -> dict[str, Path]:
+    """Files written next to ``--out``: the report, the default cache and the call log."""
+    stem = out.with_suffix("") if out.suffix == ".json" else out
+    return {
+        "report": stem.with_name(stem.name + ".report.json"),
+        "cache": stem.with_name(stem.name + ".llm-cache.sqlite"),
+        "log": stem.with_name(stem.name + ".llm-calls.jsonl"),
+    }
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write via a temp file in the same folder and rename: no half-written file, ever."""
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _bundled_copy(env: str) -> KnowledgeBase:
+    """The bundled hand-written KB, its provenance saying it was copied, not proposed."""
+    from scalar.skills.kb import bundled_kb_path, load_bundled_kb
+
+    kb = load_bundled_kb(env)
+    note = (
+        f"Copied by `scalar kb propose --llm none` from the bundled hand-written KB "
+        f"scalar/data/kb/{bundled_kb_path(env).name}; no LLM was called. Original provenance: "
+    )
+    return kb.model_copy(update={"provenance": note + kb.provenance})
+
+
+def _summary(report: dict) -> str:
+    """A short plain-text table: each skill kept or discarded (with why), then usage."""
+    rows = [(name, "kept", "") for name in report.get("kept", ())]
+    rows += [
+        (d["skill"], "discarded", f"{d['phase']}: {d['reason']}")
+        for d in report.get("discarded", ())
+    ]
+    width = max([len(r[0]) for r in rows] + [5])
+    lines = [f"{'skill':<{width}}  {'status':<9}  why"]
+    lines += [f"{n:<{width}}  {s:<9}  {w[:110]}" for n, s, w in rows]
+    usage = report.get("usage") or {}
+    phases = usage.get("phases") or {}
+    tokens_in = sum(p.get("input_tokens", 0) for p in phases.values())
+    tokens_out = sum(p.get("output_tokens", 0) for p in phases.values())
+    calls = sum(p.get("calls", 0) for p in phases.values())
+    cached = sum(p.get("cached", 0) for p in phases.values())
+    lines.append(
+        f"{len(report.get('kept', ()))} kept, {len(report.get('discarded', ()))} discarded; "
+        f"{calls} LLM calls ({cached} cached, {usage.get('network_calls', 0)} network), "
+        f"tokens in {tokens_in} / out {tokens_out}, cost ${usage.get('cost_usd', 0.0):.4f}"
+    )
+    return "\n".join(lines)
+
+
+def _llm_proposal(
+    env: str, tutorial: Path | None, side: dict[str, Path], client_options: dict, max_repairs: int
+) -> tuple[KnowledgeBase, dict]:
+    """(kb, report dict) from the LLM pipeline, or one ``error:`` line and exit 2."""
+    from scalar.llm import make_client
+    from scalar.llm.base import LLMError
+    from scalar.llm.proposer import ProposalError, propose_kb
+    from scalar.skills.kb import tutorial_text
+
+    try:
+        text = tutorial.read_text(encoding="utf-8") if tutorial else tutorial_text(env)
+    except (OSError, UnicodeDecodeError) as error:
+        _fail(f"{tutorial}: cannot read the tutorial ({error})")
+    try:
+        client = make_client(**client_options)
+    except ValueError as error:
+        _fail(str(error))
+    try:
+        result = propose_kb(
+            client, env, text, max_repairs=max_repairs, progress=lambda m: typer.echo(m, err=True),
+            tutorial_ref=str(tutorial) if tutorial else None,
+        )  # fmt: skip
+    except ProposalError as error:
+        if error.report is not None:
+            _write_atomic(side["report"], json.dumps(error.report.to_dict(), indent=2) + "\n")
+            typer.echo(_summary(error.report.to_dict()), err=True)
+        _fail(str(error))
+    except LLMError as error:
+        cache = client_options["cache_path"]
+        _fail(f"{error} (answers so far are cached in {cache}; rerun the same command to resume)")
+    return result.kb, result.report.to_dict()
+
+
+def _bundled_proposal(env: str, tutorial: Path | None) -> tuple[KnowledgeBase, dict]:
+    """``--llm none``: the bundled KB and a report that says so."""
+    if tutorial is not None:
+        typer.echo("note: --tutorial is not used with --llm none", err=True)
+    kb = _bundled_copy(env)
+    typer.echo(f"--llm none: copying the bundled hand-written {env} KB (no LLM call)")
+    report = {"env": env, "model": "none", "source": f"bundled:{env}",
+              "kept": [s.skill_name for s in kb.skills], "discarded": [], "usage": {}}  # fmt: skip
+    return kb, report
+
+
+def propose_command(
+    out: Path = typer.Option(..., "--out", help="Where to write the KB JSON."),
+    env: str = typer.Option("classic", "--env", help="classic (Craftax-Classic) or craftax."),
+    tutorial: Path | None = typer.Option(
+        None, "--tutorial", help="Tutorial text (default: the bundled guide of --env)."
+    ),
+    llm: str = typer.Option(
+        "none", "--llm", help="openai:MODEL, anthropic:MODEL, or none (copy the bundled KB)."
+    ),
+    llm_base_url: str | None = typer.Option(None, "--llm-base-url", help="API base URL."),
+    llm_offline: bool = typer.Option(
+        False, "--llm-offline", help="Replay from the cache only; a miss is an error."
+    ),
+    llm_budget_usd: float | None = typer.Option(
+        None, "--llm-budget-usd", help="Refuse calls that could pass this spend (USD)."
+    ),
+    llm_cache: Path | None = typer.Option(
+        None, "--llm-cache", help="Response cache (default: OUT's name + .llm-cache.sqlite)."
+    ),
+    max_repairs: int = typer.Option(2, "--max-repairs", help="Repair turns per invalid answer."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --out."),
+) -> None:
+    """Propose a KB from a tutorial with an LLM (paper 3.1, Appendix E); also writes OUT.report.json."""
+    from scalar.skills.kb import kb_to_json
+
+    if env not in ENV_NAMES:
+        _fail(f"unknown env {env!r}; choose one of {', '.join(ENV_NAMES)}")
+    if out.is_dir():
+        _fail(f"--out {out} is a directory; give a file name such as {out / 'kb.json'}")
+    side = _sidecars(out)
+    for path in (out, side["report"]):
+        if path.exists() and not force:
+            _fail(f"{path} already exists; pass --force to overwrite it")
+    if max_repairs < 0:
+        _fail(f"--max-repairs must be >= 0, got {max_repairs}")
+    if llm.strip().lower() == "none":
+        kb, report = _bundled_proposal(env, tutorial)
+    else:
+        options = dict(
+            spec=llm, base_url=llm_base_url, cache_path=llm_cache or side["cache"],
+            log_path=side["log"], offline=llm_offline, budget_usd=llm_budget_usd,
+        )  # fmt: skip
+        kb, report = _llm_proposal(env, tutorial, side, options, max_repairs)
+    _write_atomic(side["report"], json.dumps(report, indent=2) + "\n")
+    _write_atomic(out, kb_to_json(kb))
+    typer.echo(_summary(report))
+    typer.echo(f"wrote {out} ({len(kb.skills)} skills) and {side['report']}")
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``plan`` and the ``kb`` sub-app (``validate``, ``schema``) to ``app``."""
+    """Add ``plan`` and the ``kb`` sub-app (``validate``, ``schema``, ``propose``) to ``app``."""
     app.command("plan")(plan_command)
     kb_app = typer.Typer(
-        help="Knowledge-base files: check them, print their schema.", no_args_is_help=True
+        help="Knowledge-base files: check them, print their schema, propose one with an LLM.",
+        no_args_is_help=True,
     )
     kb_app.command("validate")(validate_command)
     kb_app.command("schema")(schema_command)
+    kb_app.command("propose")(propose_command)
     app.add_typer(kb_app, name="kb")
