@@ -7,7 +7,8 @@ leading ``max_skills`` axis, so adding a skill never changes a shape.
 
 Routing never evaluates every expert. Samples are sorted by skill and laid out in
 tiles of ``tile`` rows, each tile holding samples of a single expert (groups are
-padded to whole tiles). Each tile multiplies by its own expert's weights. The work
+padded to whole tiles). A loop over the experts present slices each one's weights
+once and multiplies its tiles (``grouped_matmul``). The work
 is ``rows + max_active * (tile - 1)`` padded rows whatever the library size, where
 ``max_active`` bounds how many distinct skills can appear in one batch (a training
 batch holds one plan: its prerequisites and the target).
@@ -135,52 +136,76 @@ PADDING_SHARE = 4
 
 
 @jax.custom_vjp
-def tiled_matmul(x_tiles, w, b, tile_expert):
-    """(num_tiles, tile, in) @ w[tile_expert] + b[tile_expert], one expert per tile.
+def grouped_matmul(x_tiles, w, b, groups):
+    """(num_tiles, tile, in) -> (num_tiles, tile, out): each group's tiles @ its expert.
 
-    A scan over tiles slices one expert's weights at a time: on CPU, gathering every
-    tile's weights for one batched matmul and unrolling the loop were both slower.
-    The custom backward pass sums per-tile weight gradients per expert (plain
-    autodiff would build a zero (experts, in, out) array for every tile).
+    ``groups`` = (expert (G,), first tile (G,), tile count (G,)) of the experts present.
+    One loop over groups slices each expert's weights once; an inner loop over the
+    group's tiles multiplies them in place. Tiles of no group stay zero (they hold
+    only padding). On CPU a per-tile weight slice costs as much as the matmul.
     """
+    expert, first, count = groups
+    out = jnp.zeros(x_tiles.shape[:2] + w.shape[-1:], x_tiles.dtype)
 
-    def one_tile(_, inputs):
-        x, expert = inputs
-        w_e = jax.lax.dynamic_index_in_dim(w, expert, keepdims=False)
-        b_e = jax.lax.dynamic_index_in_dim(b, expert, keepdims=False)
-        return None, x @ w_e + b_e
+    def group(g, y):
+        w_e, b_e = w[expert[g]], b[expert[g]]
 
-    return jax.lax.scan(one_tile, None, (x_tiles, tile_expert))[1]
+        def tile(i, y):
+            t = first[g] + i
+            x = jax.lax.dynamic_index_in_dim(x_tiles, t, keepdims=False)
+            return jax.lax.dynamic_update_index_in_dim(y, x @ w_e + b_e, t, 0)
+
+        return jax.lax.fori_loop(0, count[g], tile, y)
+
+    return jax.lax.fori_loop(0, expert.shape[0], group, out)
 
 
-def _tiled_fwd(x_tiles, w, b, tile_expert):
-    return tiled_matmul(x_tiles, w, b, tile_expert), (x_tiles, w, b, tile_expert)
+def _grouped_fwd(x_tiles, w, b, groups):
+    return grouped_matmul(x_tiles, w, b, groups), (x_tiles, w, b, groups)
 
 
-def _tiled_bwd(res, g_tiles):
-    x_tiles, w, b, tile_expert = res
+def _grouped_bwd(res, g_tiles):
+    x_tiles, w, b, (expert, first, count) = res
+    init = (jnp.zeros_like(x_tiles), jnp.zeros_like(w), jnp.zeros_like(b))
 
-    def input_grad(_, inputs):
-        g, expert = inputs
-        w_e = jax.lax.dynamic_index_in_dim(w, expert, keepdims=False)
-        return None, g @ w_e.T
+    def group(g, carry):
+        dx, dw, db = carry
+        e = expert[g]
+        w_e = w[e]
 
-    dx = jax.lax.scan(input_grad, None, (g_tiles, tile_expert))[1]
-    # Per-tile weight gradients in one batched matmul, summed per expert. Tiles of an
-    # expert are contiguous, and this never carries an (experts, in, out) array
-    # through a loop.
-    dw_tiles = jnp.einsum("tri,tro->tio", x_tiles, g_tiles)
-    experts = w.shape[0]
-    dw = jax.ops.segment_sum(dw_tiles, tile_expert, experts, indices_are_sorted=True)
-    db = jax.ops.segment_sum(g_tiles.sum(1), tile_expert, experts, indices_are_sorted=True)
+        def tile(i, inner):
+            dx, dw_e, db_e = inner
+            t = first[g] + i
+            x = jax.lax.dynamic_index_in_dim(x_tiles, t, keepdims=False)
+            gy = jax.lax.dynamic_index_in_dim(g_tiles, t, keepdims=False)
+            dx = jax.lax.dynamic_update_index_in_dim(dx, gy @ w_e.T, t, 0)
+            return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
+
+        zero = (dx, jnp.zeros_like(w_e), jnp.zeros_like(b[0]))
+        dx, dw_e, db_e = jax.lax.fori_loop(0, count[g], tile, zero)
+        return dx, dw.at[e].add(dw_e), db.at[e].add(db_e)
+
+    dx, dw, db = jax.lax.fori_loop(0, expert.shape[0], group, init)
     return dx, dw, db, None
 
 
-tiled_matmul.defvjp(_tiled_fwd, _tiled_bwd)
+grouped_matmul.defvjp(_grouped_fwd, _grouped_bwd)
 
 
-def _expert_dense(x_tiles, layer, tile_expert):
-    return tiled_matmul(x_tiles, layer["w"], layer["b"], tile_expert)
+def groups_of(skill: jnp.ndarray, cfg: MoEConfig):
+    """(expert, first tile, tile count) of each expert present, up to the routing bound."""
+    rows = skill.shape[0]
+    tile = tile_rows(rows, cfg)
+    counts = jnp.bincount(skill, length=cfg.max_skills)
+    tiles_per = -(-counts // tile)
+    start = jnp.cumsum(tiles_per) - tiles_per
+    present = jnp.nonzero(counts > 0, size=_groups(rows, cfg), fill_value=0)[0]
+    valid = jnp.arange(present.shape[0]) < (counts > 0).sum()
+    return present, start[present], jnp.where(valid, tiles_per[present], 0)
+
+
+def _expert_dense(x_tiles, layer, groups):
+    return grouped_matmul(x_tiles, layer["w"], layer["b"], groups)
 
 
 def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig):
@@ -190,13 +215,14 @@ def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig
         x = jnp.tanh(x @ layer["w"] + layer["b"])
     skill = jnp.clip(skill.astype(jnp.int32), 0, cfg.max_skills - 1)
     slot, tile_expert = route(skill, cfg)
+    groups = groups_of(skill, cfg)
     total = padded_rows(skill.shape[0], cfg)
     tiles = jnp.zeros((total, x.shape[-1]), x.dtype).at[slot].set(x)
     tiles = tiles.reshape(tile_expert.shape[0], total // tile_expert.shape[0], -1)
     for layer in params["experts"]:
-        tiles = jnp.tanh(_expert_dense(tiles, layer, tile_expert))
-    logits = _expert_dense(tiles, params["actor"], tile_expert).reshape(total, -1)[slot]
-    value = _expert_dense(tiles, params["critic"], tile_expert).reshape(total)[slot]
+        tiles = jnp.tanh(_expert_dense(tiles, layer, groups))
+    logits = _expert_dense(tiles, params["actor"], groups).reshape(total, -1)[slot]
+    value = _expert_dense(tiles, params["critic"], groups).reshape(total)[slot]
     return logits, value
 
 
