@@ -36,8 +36,9 @@ def place_table(wood_used=2, extra=()):
 
 def test_overestimated_consumption_is_lowered_to_what_successes_used():
     spec = KB.skill("Place Table")  # bundled: 4 wood
-    revision = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Place Table",
-                                                                   [place_table()] * 3))
+    revision = SymbolicAnalyst(REGISTRY).review(
+        spec, KB, evidence("Place Table", [place_table()] * 3)
+    )
     assert revision is not None
     assert str(revision.spec.consumption["wood"]) == "lambda n: 2"
     assert str(revision.spec.requirements["wood"]) == "lambda n: 2"
@@ -65,17 +66,20 @@ def test_items_collected_mid_skill_count_as_used():
     revision = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Make Wood Pickaxe", runs))
     assert str(revision.spec.consumption["wood"]) == "lambda n: 2"
     assert str(revision.spec.requirements["wood"]) == "lambda n: 2"
-    assert revision.spec.requirements["achievement:PLACE_TABLE"] == spec.requirements[
-        "achievement:PLACE_TABLE"
-    ]
+    assert (
+        revision.spec.requirements["achievement:PLACE_TABLE"]
+        == spec.requirements["achievement:PLACE_TABLE"]
+    )
 
 
 def test_correct_spec_is_kept():
     spec = KB.skill("Place Table").model_copy(
         update={"requirements": {"wood": parse_count_expr("lambda n: 2")},
                 "consumption": {"wood": parse_count_expr("lambda n: 2")}})  # fmt: skip
-    assert SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Place Table",
-                                                               [place_table()] * 2)) is None
+    assert (
+        SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Place Table", [place_table()] * 2))
+        is None
+    )
 
 
 def test_a_tool_is_never_dropped_without_proof():
