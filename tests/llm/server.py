@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -77,6 +78,8 @@ class ScriptedOpenAIServer:
         self.script: list[Scripted] = []
         self.requests: list[dict[str, Any]] = []
         self.unscripted = 0
+        self.responder: Callable[[Any], str] | None = None
+        """Answers (content from the request body) once the script is used up."""
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), self._handler_class())
@@ -137,6 +140,8 @@ class ScriptedOpenAIServer:
         with self._lock:
             self.requests.append({"path": path, "headers": headers, "body": body})
             if not self.script:
+                if self.responder is not None:
+                    return Scripted(content=self.responder(body))
                 self.unscripted += 1
                 return None
             return self.script.pop(0)
