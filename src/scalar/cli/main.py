@@ -267,6 +267,38 @@ def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted SCALAR r
     _run_curriculum(cfg, run)
 
 
+@app.command("analyze")
+def analyze_cmd(
+    run_dir: Path = typer.Argument(..., help="A SCALAR run with trained skills."),
+    rounds: int = typer.Option(4, help="Recording rounds of the plan (256 steps each)."),
+    seed: int = typer.Option(0, help="Seed of the recorded worlds."),
+) -> None:
+    """Trajectory analysis after training (online adaptation): revise the library's specs."""
+    from scalar import jaxcache
+    from scalar.experiments.adapt import analyze_run
+    from scalar.experiments.rundir import RunDir, RunDirError
+    from scalar.llm.base import LLMError
+
+    if rounds <= 0:
+        fail(f"--rounds must be > 0, got {rounds}")
+    try:
+        run = RunDir.open(run_dir)
+        if run.config.get("algo") != "scalar":
+            fail(f"{run_dir} is not a SCALAR run (algo: {run.config.get('algo')})")
+        if not (run.path / "library" / "library.json").is_file():
+            fail(f"{run_dir} has no skill library yet")
+        jaxcache.enable()
+        revisions = analyze_run(run, rounds=rounds, seed=seed)
+    except (RunDirError, ValueError, LLMError) as err:
+        fail(str(err).splitlines()[0])
+    if not revisions:
+        console.print("every analysed skill matches its executions; the library is unchanged")
+    for revision in revisions:
+        console.print(f"{revision.spec.skill_name}: " + "; ".join(revision.reasons), soft_wrap=True)
+    if revisions:
+        console.print(f"library KB updated; versions in {run_dir / 'specs'}")
+
+
 @app.command("history")
 def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory.")) -> None:
     """The counts trajectory analysis corrected in a run, before and after (cf. Figure 3)."""

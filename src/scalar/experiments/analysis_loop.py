@@ -120,6 +120,22 @@ class TrajectoryAnalysis:
         outcome.kb = kb
         return outcome
 
+    def review_trained(self, state, kb: KnowledgeBase, steps) -> list[Revision]:
+        """After training: review every step's skill from one recording of the plan."""
+        found = self.record(state, steps, success=True)
+        plan = tuple((s.skill, s.n) for s in steps)
+        revisions = []
+        for i, step in enumerate(steps):
+            good = tuple(e for e in found[i] if e.success)
+            if len(good) < self.cfg.min_prerequisite_successes:
+                continue
+            evidence = Evidence("success", step.skill, step.n, good, plan=plan, trained=True)
+            revision = self._review(kb.skill(step.skill), kb, evidence)
+            if revision is not None:
+                revisions.append(revision)
+                kb = replace_skill(kb, revision.spec)
+        return revisions
+
     def on_failure(self, state, kb: KnowledgeBase, steps, context: dict) -> Outcome:
         """Review the target's failed executions for missing prerequisites."""
         found = self.record(state, steps, success=False)
