@@ -4,7 +4,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-DEMO_GOAL ?= make_wood_pickaxe
+DEMO_GOAL ?= make_stone_pickaxe
 DEMO_FRAMES_PER_SKILL ?= 2000000
 DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 
@@ -20,6 +20,7 @@ $(BIN)/.installed: pyproject.toml
 demo: $(BIN)/.installed
 	$(BIN)/scalar train --env classic --goal $(DEMO_GOAL) --preset cpu --frames-per-skill $(DEMO_FRAMES_PER_SKILL) --out $(DEMO_OUT)
 	$(BIN)/scalar eval $(DEMO_OUT) --episodes 256
+	$(BIN)/scalar history $(DEMO_OUT)
 
 test: $(BIN)/.installed
 	$(BIN)/ruff check src tests benchmarks

@@ -398,3 +398,52 @@ def test_cli_llm_run_writes_kb_report_and_uses_sidecar_paths(
     failed = invoke("kb", "propose", "--llm", "openai:x", "--out", str(tmp_path / "bad.json"))
     assert failed.exit_code == 2 and "error: phase 1 (skill extraction) failed" in failed.stderr
     assert not (tmp_path / "bad.json").exists()
+
+
+def test_pipeline_over_the_real_openai_client_survives_transport_faults(
+    classic_probe, openai_server, network_guard, tmp_path, monkeypatch
+) -> None:
+    """The real SDK against the local server: 429, 500, a stall, a malformed body and an
+    unsafe answer on the way; the KB comes out, then replays offline with no request."""
+    from scalar.llm.base import Message
+    from scalar.llm.cache import ResponseCache
+    from scalar.llm.providers import OpenAIProvider
+
+    monkeypatch.chdir(tmp_path)
+    world = World(SKILLS)
+    world.override[("p3", "Collect Stone")] = CODE_ANSWERS[:1] * 3  # never repaired
+
+    def respond(body) -> str:
+        turns = [m for m in body["messages"] if m["role"] != "system"]
+        return world(Request(tuple(Message(m["role"], m["content"]) for m in turns)))
+
+    openai_server.status(429, {"error": {"message": "slow down"}}, {"retry-after": "0"})
+    openai_server.status(500, {"error": {"message": "boom"}})
+    openai_server.stall(2.0)
+    openai_server.malformed()
+    openai_server.responder = respond
+    cache = ResponseCache(tmp_path / "cache.sqlite")
+
+    def client(offline: bool) -> LLMClient:
+        provider = OpenAIProvider("test-model", base_url=openai_server.base_url,
+                                  api_key="sk-test-SECRET123", timeout_s=0.5)  # fmt: skip
+        return LLMClient(provider, cache=cache, offline=offline, sleep=lambda _: None,
+                         log_path=tmp_path / "calls.jsonl")  # fmt: skip
+
+    online = client(offline=False)
+    first = propose_kb(online, "classic", TUTORIAL, probe=classic_probe)
+    names = [s.skill_name for s in first.kb.skills]
+    # Collect Stone's reward stayed code; Make Stone Pickaxe then needs stone nobody gains
+    assert names == ["Collect Wood", "Place Table", "Make Wood Pickaxe"]
+    assert discarded(first)["Collect Stone"][0] == "phase3_reward"
+    assert "Make Stone Pickaxe" in discarded(first)
+    assert not (tmp_path / "MARKER").exists()
+    requests = len(openai_server.requests)
+    assert not openai_server.script  # every fault was served, and retried past
+    assert online.network_calls == requests
+    offline = client(offline=True)
+    second = propose_kb(offline, "classic", TUTORIAL, probe=classic_probe)
+    assert second.kb.skills == first.kb.skills
+    assert offline.network_calls == 0 and len(openai_server.requests) == requests
+    assert "SECRET123" not in (tmp_path / "calls.jsonl").read_text()
+    network_guard.assert_loopback_only()

@@ -171,17 +171,17 @@ def _grouped_bwd(res, g_tiles):
     def group(g, carry):
         dx, dw, db = carry
         e = expert[g]
-        w_e = w[e]
+        w_t = w[e].T  # once per expert, not per tile
 
         def tile(i, inner):
             dx, dw_e, db_e = inner
             t = first[g] + i
             x = jax.lax.dynamic_index_in_dim(x_tiles, t, keepdims=False)
             gy = jax.lax.dynamic_index_in_dim(g_tiles, t, keepdims=False)
-            dx = jax.lax.dynamic_update_index_in_dim(dx, gy @ w_e.T, t, 0)
+            dx = jax.lax.dynamic_update_index_in_dim(dx, gy @ w_t, t, 0)
             return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
 
-        zero = (dx, jnp.zeros_like(w_e), jnp.zeros_like(b[0]))
+        zero = (dx, jnp.zeros_like(w[0]), jnp.zeros_like(b[0]))
         dx, dw_e, db_e = jax.lax.fori_loop(0, count[g], tile, zero)
         return dx, dw.at[e].add(dw_e), db.at[e].add(db_e)
 
