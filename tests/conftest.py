@@ -47,3 +47,17 @@ def craftax_reset(craftax_env):
 @pytest.fixture(scope="session")
 def craftax_observe(craftax_env):
     return jax.jit(craftax_env.observe)
+
+
+@pytest.fixture(scope="session")
+def invoke():
+    """Runs the ``scalar plan`` / ``scalar kb`` commands in-process: invoke(*args)."""
+    import typer
+    from typer.testing import CliRunner
+
+    from scalar.cli.skills_cli import register
+
+    app = typer.Typer()
+    register(app)
+    runner = CliRunner()
+    return lambda *args: runner.invoke(app, list(args))

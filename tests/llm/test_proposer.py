@@ -322,19 +322,6 @@ def test_craftax_runs_the_floor_analysis_before_requirements() -> None:
 # ----------------------------------------------------------------------------- CLI
 
 
-@pytest.fixture(scope="module")
-def invoke():
-    import typer
-    from typer.testing import CliRunner
-
-    from scalar.cli.skills_cli import register
-
-    app = typer.Typer()
-    register(app)
-    runner = CliRunner()
-    return lambda *args: runner.invoke(app, list(args))
-
-
 def test_cli_llm_none_copies_the_bundled_kb_and_refuses_to_overwrite(invoke, tmp_path) -> None:
     out = tmp_path / "kb.json"
     result = invoke("kb", "propose", "--env", "classic", "--llm", "none", "--out", str(out))

@@ -6,21 +6,9 @@ import json
 from pathlib import Path
 
 import pytest
-import typer
-from typer.testing import CliRunner
-
-from scalar.cli.skills_cli import register
 
 KB_DIR = Path(__file__).resolve().parents[1] / "data" / "kb"
 TRUE_CLASSIC = str(KB_DIR / "classic_true_recipes.json")
-
-
-@pytest.fixture(scope="module")
-def invoke():
-    app = typer.Typer()
-    register(app)
-    runner = CliRunner()
-    return lambda *args: runner.invoke(app, list(args))
 
 
 def test_plan_bundled_classic_diamond(invoke) -> None:
