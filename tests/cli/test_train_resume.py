@@ -71,9 +71,15 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
         (["train", "--goal", "place_table", "--shared-layers", "4"], "--shared-layers"),
         (["train", "--goal", "place_table", "--env", "minecraft"], "unknown env"),
         (["resume", "/no/such/run"], "cannot resume"),
+        (["train", "--goal", "place_table", "--llm", "gpt4"], "openai:MODEL"),
+        (["train", "--goal", "place_table", "--llm", "openai:gpt-4o"], "OPENAI_API_KEY"),
+        (["train", "--goal", "place_table", "--llm-budget-usd", "-1"], "--llm-budget-usd"),
+        (["train", "--goal", "place_table", "--analysis-k", "0"], "--analysis-k"),
     ],
 )
-def test_train_bad_input_is_one_line_exit_2(args, message):
+def test_train_bad_input_is_one_line_exit_2(args, message, monkeypatch):
+    for name in ("OPENAI_API_KEY", "OPENAI_BASE_URL", "ANTHROPIC_API_KEY"):
+        monkeypatch.delenv(name, raising=False)
     result = runner.invoke(app, args)
     assert result.exit_code == 2, result.output
     assert message in result.output
