@@ -47,3 +47,44 @@ def test_plans_beyond_the_routing_bound_are_refused(classic_env):
     with pytest.raises(ValueError, match="3 distinct skills"):
         learner.check_plan(PlanArrays.build([(0, 1), (1, 1), (2, 1)], 4))
     learner.check_plan(PlanArrays.build([(0, 1), (1, 1), (0, 2)], 4))  # repeats are fine
+
+
+def test_update_trains_the_plans_experts_and_leaves_the_rest_untouched(classic_env):
+    """The PPO step runs on a compact copy of the plan's experts; others stay bit-equal,
+    their Adam moments too (no drift of trained skills outside the plan)."""
+    import jax.numpy as jnp
+
+    from scalar.rl.scalar_learner import active_experts, put_experts, take_experts
+
+    cfg = PPOConfig(num_envs=8, num_steps=8, num_minibatches=2, hidden=16, update_epochs=1)
+    learner = ScalarLearner(classic_env, cfg, ScalarConfig(max_skills=24, max_plan=4, max_active=3),
+                            frames_per_skill=8 * 8 * 10)  # fmt: skip
+    kb = load_kb(TRUE_KB)
+    table = compile_skills(kb.skills, classic_env.registry, max_skills=24)
+    ids = skill_index(kb.skills)
+    plan = PlanArrays.build([(ids["Collect Wood"], 2), (ids["Place Table"], 1)], 4)
+    active = active_experts(plan, learner.network_config)
+    assert active.tolist() == sorted([ids["Collect Wood"], ids["Place Table"]]) + [24]
+    state = learner.init(jax.random.PRNGKey(0), table, plan, 0.9)
+    # give every expert a non-zero Adam moment, as after earlier training
+    clip, adam = state.opt_state
+    bump = lambda tree: jax.tree.map(lambda x: x + 0.5, tree)  # noqa: E731
+    state = state.replace(opt_state=(clip, adam._replace(mu=bump(adam.mu), nu=bump(adam.nu))))
+    before = jax.device_get((state.params, state.opt_state))
+    state, _ = learner.update(state)
+    after = jax.device_get((state.params, state.opt_state))
+    rows = set(active.tolist()) - {24}
+    w0, w1 = before[0]["experts"][0]["w"], after[0]["experts"][0]["w"]
+    for e in range(24):
+        same = np.array_equal(w0[e], w1[e])
+        assert same == (e not in rows), e
+    mu0 = before[1][1].mu["actor"]["w"]
+    mu1 = after[1][1].mu["actor"]["w"]
+    assert all(np.array_equal(mu0[e], mu1[e]) for e in range(24) if e not in rows)
+    assert not np.array_equal(before[0]["shared"][0]["w"], after[0]["shared"][0]["w"])
+    # take/put round-trip is the identity
+    params = state.params
+    back = put_experts(params, take_experts(params, active), active)
+    assert all(
+        jnp.array_equal(a, b) for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(params))
+    )

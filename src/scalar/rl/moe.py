@@ -135,14 +135,41 @@ PADDING_SHARE = 4
 """Tiles are sized so that the worst-case padding is about 1/PADDING_SHARE of the rows."""
 
 
+CHUNK_TILES = 4
+"""Tiles of one expert multiplied together when the group has that many: fewer, larger
+matmuls (a loop of tile matmuls is about 1.45x one matmul of all rows on CPU)."""
+
+
+def _each_chunk(first, count, body, carry):
+    """``body(tile, width, carry)`` over a group's tiles: chunks of CHUNK_TILES, then
+    single tiles (``width`` is static)."""
+    chunks = count // CHUNK_TILES
+    carry = jax.lax.fori_loop(
+        0, chunks, lambda j, c: body(first + j * CHUNK_TILES, CHUNK_TILES, c), carry
+    )
+    rest = first + chunks * CHUNK_TILES
+    return jax.lax.fori_loop(0, count - chunks * CHUNK_TILES,
+                             lambda i, c: body(rest + i, 1, c), carry)  # fmt: skip
+
+
+def _rows(tiles, t, width):
+    """Tiles t .. t+width-1 as one (width * tile, features) block."""
+    block = jax.lax.dynamic_slice_in_dim(tiles, t, width, axis=0)
+    return block.reshape(-1, tiles.shape[-1])
+
+
+def _put(tiles, rows, t, width):
+    return jax.lax.dynamic_update_slice_in_dim(tiles, rows.reshape(width, -1, rows.shape[-1]), t, 0)
+
+
 @jax.custom_vjp
 def grouped_matmul(x_tiles, w, b, groups):
     """(num_tiles, tile, in) -> (num_tiles, tile, out): each group's tiles @ its expert.
 
     ``groups`` = (expert (G,), first tile (G,), tile count (G,)) of the experts present.
-    One loop over groups slices each expert's weights once; an inner loop over the
-    group's tiles multiplies them in place. Tiles of no group stay zero (they hold
-    only padding). On CPU a per-tile weight slice costs as much as the matmul.
+    One loop over groups slices each expert's weights once; an inner loop multiplies
+    the group's tiles, CHUNK_TILES at a time, in place. Tiles of no group stay zero
+    (they hold only padding). On CPU a per-tile weight slice costs as much as the matmul.
     """
     expert, first, count = groups
     out = jnp.zeros(x_tiles.shape[:2] + w.shape[-1:], x_tiles.dtype)
@@ -150,12 +177,10 @@ def grouped_matmul(x_tiles, w, b, groups):
     def group(g, y):
         w_e, b_e = w[expert[g]], b[expert[g]]
 
-        def tile(i, y):
-            t = first[g] + i
-            x = jax.lax.dynamic_index_in_dim(x_tiles, t, keepdims=False)
-            return jax.lax.dynamic_update_index_in_dim(y, x @ w_e + b_e, t, 0)
+        def block(t, width, y):
+            return _put(y, _rows(x_tiles, t, width) @ w_e + b_e, t, width)
 
-        return jax.lax.fori_loop(0, count[g], tile, y)
+        return _each_chunk(first[g], count[g], block, y)
 
     return jax.lax.fori_loop(0, expert.shape[0], group, out)
 
@@ -173,16 +198,14 @@ def _grouped_bwd(res, g_tiles):
         e = expert[g]
         w_t = w[e].T  # once per expert, not per tile
 
-        def tile(i, inner):
+        def block(t, width, inner):
             dx, dw_e, db_e = inner
-            t = first[g] + i
-            x = jax.lax.dynamic_index_in_dim(x_tiles, t, keepdims=False)
-            gy = jax.lax.dynamic_index_in_dim(g_tiles, t, keepdims=False)
-            dx = jax.lax.dynamic_update_index_in_dim(dx, gy @ w_t, t, 0)
+            x, gy = _rows(x_tiles, t, width), _rows(g_tiles, t, width)
+            dx = _put(dx, gy @ w_t, t, width)
             return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
 
         zero = (dx, jnp.zeros_like(w[0]), jnp.zeros_like(b[0]))
-        dx, dw_e, db_e = jax.lax.fori_loop(0, count[g], tile, zero)
+        dx, dw_e, db_e = _each_chunk(first[g], count[g], block, zero)
         return dx, dw.at[e].add(dw_e), db.at[e].add(db_e)
 
     dx, dw, db = jax.lax.fori_loop(0, expert.shape[0], group, init)

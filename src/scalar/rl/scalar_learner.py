@@ -11,7 +11,7 @@ between skills (``set_task``) and nothing recompiles.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import jax
@@ -176,18 +176,26 @@ class ScalarLearner:
         adv, targets = compute_gae(
             info.reward, values, info.done, last_value, h.gamma, h.gae_lambda
         )
-        batch = SkillBatch(obs, skill, Batch(obs, actions, log_probs, values, adv, targets))
+        # PPO trains the plan's experts only: a compact copy of their rows (and of their
+        # Adam moments), so the update's cost follows the plan, not the library size.
+        active = active_experts(state.plan, self.network_config)
+        local = jnp.searchsorted(active, skill).astype(jnp.int32)
+        batch = SkillBatch(obs, local, Batch(obs, actions, log_probs, values, adv, targets))
         batch = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
         lr = annealed_lr(h.lr, state.update_step, self.derived.num_updates, self.ppo.anneal_lr)
+        compact = replace(self.network_config, max_skills=self.network_config.max_active)
 
         def loss_fn(p, mb: SkillBatch):
-            logits, v = self.apply(p, mb.obs, mb.skill)
+            logits, v = apply_moe(p, mb.obs, mb.skill, compact)
             return ppo_loss(logits, v, mb.ppo, h.clip_eps, h.vf_coef, h.ent_coef)
 
         params, opt_state, loss = ppo_epochs(
-            loss_fn, self.tx, state.params, state.opt_state, batch, lr, epoch_key,
+            loss_fn, self.tx, take_experts(state.params, active),
+            take_experts(state.opt_state, active), batch, lr, epoch_key,
             self.ppo.update_epochs, self.ppo.num_minibatches,
         )  # fmt: skip
+        params = put_experts(state.params, params, active)
+        opt_state = put_experts(state.opt_state, opt_state, active)
         metrics = chain_metrics(info, self.scalar.max_plan) | {
             "loss": loss._asdict(),
             "lr": lr,
@@ -201,6 +209,54 @@ class ScalarLearner:
             update_step=state.update_step + 1,
         )
         return new_state, metrics
+
+
+EXPERT_KEYS = ("experts", "actor", "critic")
+"""Parameter subtrees stacked along a leading expert axis."""
+
+
+def active_experts(plan: PlanArrays, cfg: MoEConfig) -> jnp.ndarray:
+    """(max_active,) sorted distinct expert ids of the plan, padded with max_skills.
+
+    The padding id is out of range: gathers clip it, scatters drop it.
+    """
+    steps = jnp.arange(plan.skills.shape[0])
+    ids = jnp.where(steps < plan.length, plan.skills, cfg.max_skills)
+    return jnp.unique(ids, size=cfg.max_active, fill_value=cfg.max_skills).astype(jnp.int32)
+
+
+def _is_params(node) -> bool:
+    return isinstance(node, dict) and "experts" in node
+
+
+def take_experts(tree, active: jnp.ndarray):
+    """``tree`` (params, or an optimizer state holding params-shaped moments) with every
+    expert-stacked leaf cut to the rows ``active`` (out-of-range ids clipped)."""
+
+    def take(node):
+        if not _is_params(node):
+            return node
+        return {k: jax.tree.map(lambda x: x[active], v) if k in EXPERT_KEYS else v
+                for k, v in node.items()}  # fmt: skip
+
+    return jax.tree.map(take, tree, is_leaf=_is_params)
+
+
+def put_experts(full, compact, active: jnp.ndarray):
+    """``compact`` written back into ``full``: rows ``active`` of the expert-stacked
+    leaves (out-of-range ids dropped); everything else is taken from ``compact``."""
+
+    def put(f, c):
+        if not _is_params(f):
+            return c
+        return {
+            k: jax.tree.map(lambda a, b: a.at[active].set(b, mode="drop"), f[k], c[k])
+            if k in EXPERT_KEYS
+            else c[k]
+            for k in f
+        }
+
+    return jax.tree.map(put, full, compact, is_leaf=_is_params)
 
 
 def _own(tree):
