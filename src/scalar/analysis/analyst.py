@@ -112,6 +112,26 @@ def expression_like(old: CountExpr | None, value: float, n: int) -> CountExpr:
     return CountExpr(Fraction(0), amount)
 
 
+def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
+    """Per field, key -> [before, after] for every count that changed."""
+    out: dict[str, dict[str, list]] = {}
+    for name in ("requirements", "consumption"):
+        a, b = getattr(old, name), getattr(new, name)
+        changed = {
+            k: [str(a[k]) if k in a else None, str(b[k]) if k in b else None]
+            for k in sorted(set(a) | set(b))
+            if str(a.get(k)) != str(b.get(k))
+        }
+        if changed:
+            out[name] = changed
+    ga = {k: str(g.expression) for k, g in old.gain.items()}
+    gb = {k: str(g.expression) for k, g in new.gain.items()}
+    if ga != gb:
+        out["gain"] = {k: [ga.get(k), gb.get(k)] for k in sorted(set(ga) | set(gb))
+                       if ga.get(k) != gb.get(k)}  # fmt: skip
+    return out
+
+
 def apply_rules(
     old: SkillSpec,
     requirements: Mapping[str, CountExpr],

@@ -24,6 +24,7 @@ from scalar.analysis.analyst import (
     expression_like,
     is_durable,
     provided_gains,
+    spec_diff,
 )
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
@@ -73,7 +74,7 @@ class SymbolicAnalyst:
         revised, notes = apply_rules(spec, requirements, consumption, evidence, kb, self.registry)
         if revised == spec:
             return None
-        reasons = _count_changes(spec, revised, n) + notes
+        reasons = _count_changes(spec, revised) + notes
         observed = {k: [e.consumed({k}).get(k, 0.0) for e in wins] for k in sorted(used)}
         return Revision(revised, self.name, tuple(reasons),
                         {"successes": len(wins), "consumed_per_success": observed})  # fmt: skip
@@ -142,14 +143,12 @@ def _in_kb_order(kb: KnowledgeBase) -> list[str]:
     return seen
 
 
-def _count_changes(old: SkillSpec, new: SkillSpec, n: int) -> list[str]:
-    out = []
-    for field in ("requirements", "consumption"):
-        a, b = getattr(old, field), getattr(new, field)
-        for key in sorted(set(a) | set(b)):
-            if str(a.get(key)) != str(b.get(key)):
-                out.append(f"{field} {key}: {a.get(key) or '-'} -> {b.get(key) or '-'}")
-    return out
+def _count_changes(old: SkillSpec, new: SkillSpec) -> list[str]:
+    return [
+        f"{field} {key}: {before or '-'} -> {after or '-'}"
+        for field, changes in spec_diff(old, new).items()
+        for key, (before, after) in changes.items()
+    ]
 
 
 def summary(executions: list[Execution]) -> dict:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -197,9 +198,8 @@ def _llm_settings(spec, base_url, offline, budget_usd, cache):
         fail(f"--llm-budget-usd must be >= 0, got {budget_usd}")
     if provider != "none" and not (base_url or offline):
         variable = {"openai": "OPENAI_API_KEY", "anthropic": "ANTHROPIC_API_KEY"}[provider]
-        import os
-
-        if not os.environ.get(variable) and not os.environ.get("OPENAI_BASE_URL"):
+        local = provider == "openai" and os.environ.get("OPENAI_BASE_URL")
+        if not os.environ.get(variable) and not local:
             fail(f"--llm {spec}: {variable} is not set (or pass --llm-base-url)")
     return LLMSettings(spec, base_url, offline, budget_usd,
                        str(cache.absolute()) if cache else None)  # fmt: skip

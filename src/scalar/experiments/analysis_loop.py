@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import jax
 
-from scalar.analysis.analyst import Analyst, Evidence, Revision
+from scalar.analysis.analyst import Analyst, Evidence, Revision, spec_diff
 from scalar.analysis.extract import concat, extract
 from scalar.analysis.trajectory import Execution, render_many
 from scalar.experiments.rundir import RunDir
@@ -207,26 +207,6 @@ class TrajectoryAnalysis:
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(record, indent=2, default=str))
         tmp.replace(path)
-
-
-def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
-    """Per field, key -> [before, after] for every count that changed."""
-    out: dict[str, dict[str, list]] = {}
-    for field in ("requirements", "consumption"):
-        a, b = getattr(old, field), getattr(new, field)
-        changed = {
-            k: [str(a[k]) if k in a else None, str(b[k]) if k in b else None]
-            for k in sorted(set(a) | set(b))
-            if str(a.get(k)) != str(b.get(k))
-        }
-        if changed:
-            out[field] = changed
-    ga = {k: str(g.expression) for k, g in old.gain.items()}
-    gb = {k: str(g.expression) for k, g in new.gain.items()}
-    if ga != gb:
-        out["gain"] = {k: [ga.get(k), gb.get(k)] for k in sorted(set(ga) | set(gb))
-                       if ga.get(k) != gb.get(k)}  # fmt: skip
-    return out
 
 
 def replace_skill(kb: KnowledgeBase, spec: SkillSpec) -> KnowledgeBase:

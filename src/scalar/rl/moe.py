@@ -237,11 +237,11 @@ def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig
     for layer in params["shared"]:
         x = jnp.tanh(x @ layer["w"] + layer["b"])
     skill = jnp.clip(skill.astype(jnp.int32), 0, cfg.max_skills - 1)
-    slot, tile_expert = route(skill, cfg)
+    slot, _ = route(skill, cfg)
     groups = groups_of(skill, cfg)
-    total = padded_rows(skill.shape[0], cfg)
+    total, tile = padded_rows(skill.shape[0], cfg), tile_rows(skill.shape[0], cfg)
     tiles = jnp.zeros((total, x.shape[-1]), x.dtype).at[slot].set(x)
-    tiles = tiles.reshape(tile_expert.shape[0], total // tile_expert.shape[0], -1)
+    tiles = tiles.reshape(total // tile, tile, -1)
     for layer in params["experts"]:
         tiles = jnp.tanh(_expert_dense(tiles, layer, groups))
     logits = _expert_dense(tiles, params["actor"], groups).reshape(total, -1)[slot]
