@@ -33,7 +33,15 @@ def main() -> None:
     jaxcache.enable()
     results = []
     for n in args.num_envs:
-        res = run_bench(args.env, n, args.hidden, args.steps, args.rounds, not args.no_ppo, print)
+        res = run_bench(
+            args.env,
+            n,
+            args.hidden,
+            args.steps,
+            args.rounds,
+            () if args.no_ppo else ("ppo-fc",),
+            print,
+        )
         print_bench(res)
         results.append(res.to_dict() | {"machine": platform.machine(), "cpus": _cpus()})
         if args.scalar:

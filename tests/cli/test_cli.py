@@ -13,8 +13,22 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "ppo"
-    args = ["baseline", "ppo-fc", "--env", "classic", "--frames", "1024", "--num-envs", "8",
-            "--hidden", "32", "--checkpoint-every", "1", "--out", str(out)]  # fmt: skip
+    args = [
+        "baseline",
+        "ppo-fc",
+        "--env",
+        "classic",
+        "--frames",
+        "1024",
+        "--num-envs",
+        "8",
+        "--hidden",
+        "32",
+        "--checkpoint-every",
+        "1",
+        "--out",
+        str(out),
+    ]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     return out
@@ -25,7 +39,7 @@ def test_baseline_writes_a_complete_run(tiny_run):
     assert status["state"] == "finished" and status["frames"] == 1024
     assert status["compilations"] == 1  # retrace guard: the update compiled once
     config = json.loads((tiny_run / "config.json").read_text())
-    assert config["ppo"]["num_envs"] == 8 and config["derived"]["num_updates"] == 2
+    assert config["config"]["num_envs"] == 8 and config["derived"]["num_updates"] == 2
     records = [json.loads(x) for x in (tiny_run / "metrics.jsonl").read_text().splitlines()]
     assert [r["frames"] for r in records] == [512, 1024]
     assert all(r["sps"] > 0 and "loss" in r for r in records)
@@ -70,11 +84,14 @@ def test_bad_input_is_one_clear_line_and_exit_2(args, message):
 def test_eval_refuses_an_unfinished_run_and_keeps_it(tiny_run, tmp_path):
     run = tmp_path / "half"
     run.mkdir()
-    (run / "config.json").write_text("{}")
+    (run / "config.json").write_text('{"algo": "ppo-fc"}')
     (run / "status.json").write_text('{"state": "running"}')
     result = runner.invoke(app, ["eval", str(run)])
     assert result.exit_code == 2 and "not a finished run" in result.output
     assert sorted(p.name for p in run.iterdir()) == ["config.json", "status.json"]
+    (run / "config.json").write_text("{}")
+    result = runner.invoke(app, ["eval", str(run)])
+    assert result.exit_code == 2 and "config.json names no algorithm" in result.output
 
 
 def test_baseline_refuses_to_overwrite_a_run(tiny_run):
@@ -88,9 +105,13 @@ def test_history_lists_each_corrected_count(tmp_path):
     run = tmp_path / "run"
     (run / "specs").mkdir(parents=True)
     (run / "config.json").write_text("{}")
-    version = {"skill": "Place Table", "version": 1, "analyst": "symbolic",
-               "diff": {"consumption": {"wood": ["lambda n: 4", "lambda n: 2"]}},
-               "evidence": {"kind": "success", "executions": [{}] * 10}}  # fmt: skip
+    version = {
+        "skill": "Place Table",
+        "version": 1,
+        "analyst": "symbolic",
+        "diff": {"consumption": {"wood": ["lambda n: 4", "lambda n: 2"]}},
+        "evidence": {"kind": "success", "executions": [{}] * 10},
+    }
     (run / "specs" / "place_table.v1.json").write_text(json.dumps(version))
     result = runner.invoke(app, ["history", str(run)])
     assert result.exit_code == 0, result.output

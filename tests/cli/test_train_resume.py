@@ -19,20 +19,36 @@ runner = CliRunner()
 
 
 def _scalar(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "scalar.cli.main", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=os.environ.copy(), **kw)  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "scalar.cli.main", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=os.environ.copy(),
+        **kw,
+    )
 
 
 def _records(run: Path) -> list[dict]:
-    file = run / "library" / "library.json"
+    file = run / "library" / "meta.json"
     return json.loads(file.read_text())["records"] if file.is_file() else []
 
 
 def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
     run = tmp_path / "run"
-    args = ["train", "--goal", "make_wood_pickaxe", "--frames-per-skill", "30720", "--no-analysis",
-            "--graduate-at", "1.0", "--out", str(run), *TINY]  # fmt: skip
+    args = [
+        "train",
+        "--goal",
+        "make_wood_pickaxe",
+        "--frames-per-skill",
+        "30720",
+        "--no-analysis",
+        "--graduate-at",
+        "1.0",
+        "--out",
+        str(run),
+        *TINY,
+    ]
     proc = _scalar(*args)
     deadline = time.time() + 300
     while not _records(run) and time.time() < deadline and proc.poll() is None:

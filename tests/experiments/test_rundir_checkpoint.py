@@ -1,6 +1,7 @@
 """Run directories and self-describing checkpoints."""
 
 import json
+from dataclasses import asdict
 
 import jax
 import jax.numpy as jnp
@@ -9,34 +10,76 @@ import pytest
 
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir, RunDirError
-from scalar.rl.checkpoint import CheckpointError, load_policy, save_policy
-from scalar.rl.networks import NetworkConfig, build_network
+from scalar.rl.checkpoint import CheckpointError, load_policy, read_meta, write_checkpoint
+
+
+def _saved_fc(path, obs_dim=5, extra=None):
+    from scalar.rl.networks import ActorCritic, ActorCriticConfig
+
+    net_cfg = ActorCriticConfig(obs_dim=obs_dim, num_actions=3, hidden=8, depth=2)
+    params = ActorCritic.from_config(net_cfg).init(jax.random.PRNGKey(0), jnp.zeros((1, obs_dim)))
+    meta = {
+        "algo": "ppo-fc",
+        "network": net_cfg.to_dict(),
+        "env": asdict(EnvConfig("craftax")),
+        **(extra or {}),
+    }
+    return write_checkpoint(path, {"state": {"params": params}}, meta), net_cfg, params
 
 
 def test_policy_rebuilds_from_its_directory_alone(tmp_path):
-    net_cfg = NetworkConfig(kind="ppo_fc", obs_dim=5, num_actions=3, hidden=8, depth=2)
-    net = build_network(net_cfg)
-    params = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 5)))
-    path = save_policy(tmp_path / "ck", params, net_cfg, EnvConfig("craftax"), {"frames": 7})
+    from scalar.rl.networks import ActorCritic
+
+    path, net_cfg, params = _saved_fc(tmp_path / "ck", extra={"frames": 7})
     assert not any(p.name.startswith(".tmp") for p in tmp_path.iterdir())
-    cfg2, env2, params2, meta = load_policy(path)
-    assert cfg2 == net_cfg and env2 == EnvConfig("craftax") and meta["frames"] == 7
+    policy, env, meta = load_policy(path)
+    assert env == EnvConfig("craftax") and meta["frames"] == 7 and meta["algo"] == "ppo-fc"
     x = jnp.arange(10.0).reshape(2, 5)
-    for a, b in zip(net.apply(params, x), build_network(cfg2).apply(params2, x)):
-        np.testing.assert_allclose(a, b)
+    logits, _ = ActorCritic.from_config(net_cfg).apply(params, x)
+    key = jax.random.PRNGKey(3)
+    actions, carry = policy.act(key, x, policy.init(2))
+    np.testing.assert_array_equal(actions, jax.random.categorical(key, logits))
+    assert carry == ()
 
 
 def test_unknown_format_and_incomplete_checkpoints_are_rejected(tmp_path):
-    net_cfg = NetworkConfig(kind="ppo_fc", obs_dim=2, num_actions=2, hidden=4, depth=1)
-    params = build_network(net_cfg).init(jax.random.PRNGKey(0), jnp.zeros((1, 2)))
-    path = save_policy(tmp_path / "ck", params, net_cfg, EnvConfig())
+    path, _, _ = _saved_fc(tmp_path / "ck", obs_dim=2)
     meta = json.loads((path / "meta.json").read_text())
     (path / "meta.json").write_text(json.dumps({**meta, "format_version": 99}))
     with pytest.raises(CheckpointError, match="format 99"):
         load_policy(path)
+    (path / "meta.json").write_text(json.dumps({**meta, "algo": "ppo-xyz"}))
+    with pytest.raises(CheckpointError, match="unknown algorithm 'ppo-xyz'"):
+        load_policy(path)
     (tmp_path / "half").mkdir()
     with pytest.raises(CheckpointError, match="not a complete checkpoint"):
         load_policy(tmp_path / "half")
+
+
+def test_replacing_a_checkpoint_never_leaves_none(tmp_path, monkeypatch):
+    """A crash between moving the old copy aside and renaming the new one into place:
+    readers find the old copy, and the next write cleans it up."""
+    import os
+
+    path, _, _ = _saved_fc(tmp_path / "ck", extra={"frames": 1})
+    real_replace = os.replace
+    calls = []
+
+    def crash_on_second(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise OSError("simulated crash")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", crash_on_second)
+    with pytest.raises(OSError, match="simulated"):
+        _saved_fc(tmp_path / "ck", extra={"frames": 2})
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert not path.exists()
+    assert read_meta(path)["frames"] == 1  # the moved-aside copy is still read
+    _saved_fc(tmp_path / "ck", extra={"frames": 3})
+    assert read_meta(path)["frames"] == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck"]
 
 
 def test_rundir_refuses_to_overwrite_and_unfinished_runs(tmp_path):

@@ -35,38 +35,64 @@ SKILLS = {
     "Collect Wood": {
         "gain": {**gain("wood"), **gain("achievement:COLLECT_WOOD", "achievement", ONE)},
         "p2": {"requirements": {}, "consumption": {}, "ephemeral": False},
-        "p3": {"termination": [{"factor": "wood", "op": "ge", "target": "lambda n: n"}],
-               "reward": {"sparse": "wood", "dense": {"factor": "closest:TREE", "coefficient": 0.01}}},
+        "p3": {
+            "termination": [{"factor": "wood", "op": "ge", "target": "lambda n: n"}],
+            "reward": {"sparse": "wood", "dense": {"factor": "closest:TREE", "coefficient": 0.01}},
+        },
     },
     "Place Table": {
         "gain": gain("achievement:PLACE_TABLE", "achievement", ONE),
-        "p2": {"requirements": {"wood": "lambda n: 2"}, "consumption": {"wood": "lambda n: 2"},
-               "ephemeral": True},
-        "p3": {"termination": [{"factor": "closest:CRAFTING_TABLE", "op": "le", "target": ONE}],
-               "reward": {"sparse": "termination"}},
+        "p2": {
+            "requirements": {"wood": "lambda n: 2"},
+            "consumption": {"wood": "lambda n: 2"},
+            "ephemeral": True,
+        },
+        "p3": {
+            "termination": [{"factor": "closest:CRAFTING_TABLE", "op": "le", "target": ONE}],
+            "reward": {"sparse": "termination"},
+        },
     },
     "Make Wood Pickaxe": {
         "gain": gain("wood_pickaxe", expr=ONE),
-        "p2": {"requirements": {"wood": ONE, "achievement:PLACE_TABLE": ONE},
-               "consumption": {"wood": ONE}, "ephemeral": False},
-        "p3": {"termination": [{"factor": "wood_pickaxe", "op": "ge", "target": ONE}],
-               "reward": {"sparse": "wood_pickaxe", "health_penalty": 0.05}},
+        "p2": {
+            "requirements": {"wood": ONE, "achievement:PLACE_TABLE": ONE},
+            "consumption": {"wood": ONE},
+            "ephemeral": False,
+        },
+        "p3": {
+            "termination": [{"factor": "wood_pickaxe", "op": "ge", "target": ONE}],
+            "reward": {"sparse": "wood_pickaxe", "health_penalty": 0.05},
+        },
     },
     "Collect Stone": {
         "gain": gain("stone"),
         "p2": {"requirements": {"wood_pickaxe": ONE}, "consumption": {}, "ephemeral": False},
-        "p3": {"termination": [{"factor": "stone", "op": "ge", "target": "lambda n: n"}],
-               "reward": {"sparse": "stone", "dense": {"factor": "closest:STONE", "coefficient": 0.005}}},
+        "p3": {
+            "termination": [{"factor": "stone", "op": "ge", "target": "lambda n: n"}],
+            "reward": {
+                "sparse": "stone",
+                "dense": {"factor": "closest:STONE", "coefficient": 0.005},
+            },
+        },
     },
     "Make Stone Pickaxe": {
         "gain": gain("stone_pickaxe", expr=ONE),
-        "p2": {"requirements": {"wood": ONE, "stone": ONE, "wood_pickaxe": ONE,
-                                "achievement:PLACE_TABLE": ONE},
-               "consumption": {"wood": ONE, "stone": ONE}, "ephemeral": False},
-        "p3": {"termination": [{"factor": "stone_pickaxe", "op": "ge", "target": ONE}],
-               "reward": {"sparse": "stone_pickaxe"}},
+        "p2": {
+            "requirements": {
+                "wood": ONE,
+                "stone": ONE,
+                "wood_pickaxe": ONE,
+                "achievement:PLACE_TABLE": ONE,
+            },
+            "consumption": {"wood": ONE, "stone": ONE},
+            "ephemeral": False,
+        },
+        "p3": {
+            "termination": [{"factor": "stone_pickaxe", "op": "ge", "target": ONE}],
+            "reward": {"sparse": "stone_pickaxe"},
+        },
     },
-}  # fmt: skip
+}
 
 
 def phase_of(request: Request) -> str:
@@ -107,8 +133,10 @@ class World:
         if replies:
             return replies[min(attempt, len(replies) - 1)]
         if phase == "p1":
-            skills = [{"skill_name": n, "description": f"{n}.", "gain": s["gain"], **s.get("p1", {})}
-                      for n, s in self.skills.items()]  # fmt: skip
+            skills = [
+                {"skill_name": n, "description": f"{n}.", "gain": s["gain"], **s.get("p1", {})}
+                for n, s in self.skills.items()
+            ]
             return "Here is the KB:\n```json\n" + json.dumps({"skills": skills}) + "\n```"
         if phase == "floors":
             return f"FLOOR NOTE for {skill}: floor 0, stone tools suffice."
@@ -164,8 +192,10 @@ def test_offline_replay_from_the_cache_gives_the_same_kb(classic_probe, tmp_path
     from scalar.llm.cache import ResponseCache
 
     world = World(SKILLS)
-    world.override[("p2", "Collect Stone")] = ["{broken", json.dumps(
-        {"skill_name": "Collect Stone", **SKILLS["Collect Stone"]["p2"]})]  # fmt: skip
+    world.override[("p2", "Collect Stone")] = [
+        "{broken",
+        json.dumps({"skill_name": "Collect Stone", **SKILLS["Collect Stone"]["p2"]}),
+    ]
     cache = ResponseCache(tmp_path / "cache.sqlite")
     online = LLMClient(ScriptedProvider([world] * 100), cache=cache)
     first = propose_kb(online, "classic", TUTORIAL, probe=classic_probe)
@@ -196,13 +226,23 @@ def test_malformed_json_and_wrong_keys_are_repaired_or_discarded(classic_probe) 
 
 
 CODE_ANSWERS = [
-    json.dumps({"termination": "__import__('os').system('touch MARKER')",
-                "reward": {"sparse": "wood"}}),
-    json.dumps({"termination": [{"factor": "wood", "op": "ge",
-                                 "target": "lambda z: z.inv.wood >= 1 or __import__('os').system('touch MARKER')"}],
-                "reward": {"sparse": "wood"}}),
+    json.dumps(
+        {"termination": "__import__('os').system('touch MARKER')", "reward": {"sparse": "wood"}}
+    ),
+    json.dumps(
+        {
+            "termination": [
+                {
+                    "factor": "wood",
+                    "op": "ge",
+                    "target": "lambda z: z.inv.wood >= 1 or __import__('os').system('touch MARKER')",
+                }
+            ],
+            "reward": {"sparse": "wood"},
+        }
+    ),
     "def done(z):\n    import os; os.system('touch MARKER')\n    return z.inv.wood >= 1",
-]  # fmt: skip
+]
 
 
 def test_code_from_the_model_is_refused_and_never_run(classic_probe, tmp_path, monkeypatch) -> None:
@@ -226,8 +266,10 @@ def test_code_from_the_model_is_refused_and_never_run(classic_probe, tmp_path, m
 
 def test_skill_done_at_reset_is_discarded_after_repairs(classic_probe) -> None:
     world = World(SKILLS)
-    done_at_reset = {"termination": [{"factor": "intrinsic:health", "op": "ge", "target": ONE}],
-                     "reward": {"sparse": "termination"}}  # fmt: skip
+    done_at_reset = {
+        "termination": [{"factor": "intrinsic:health", "op": "ge", "target": ONE}],
+        "reward": {"sparse": "termination"},
+    }
     world.override[("p3", "Collect Wood")] = [json.dumps(done_at_reset)]
     with pytest.raises(ProposalError, match="no proposed skill survived") as caught:
         run(world, classic_probe, max_repairs=1)
@@ -286,28 +328,41 @@ def craftax_probe() -> ProbeStates:
 def test_craftax_runs_the_floor_analysis_before_requirements() -> None:
     skills = {
         "Collect Wood": {
-            "gain": gain("wood"), "p1": {"floor_availability": [0]},
+            "gain": gain("wood"),
+            "p1": {"floor_availability": [0]},
             "p2": {"requirements": {}, "consumption": {}, "ephemeral": False},
-            "p3": {"termination": [{"factor": "wood", "op": "ge", "target": "lambda n: n"}],
-                   "reward": {"sparse": "wood"}},
+            "p3": {
+                "termination": [{"factor": "wood", "op": "ge", "target": "lambda n: n"}],
+                "reward": {"sparse": "wood"},
+            },
         },
         "Enter Dungeon": {
-            "gain": {**gain("achievement:ENTER_DUNGEON", "achievement", ONE),
-                     **gain("level:player_level", "level", ONE)},
+            "gain": {
+                **gain("achievement:ENTER_DUNGEON", "achievement", ONE),
+                **gain("level:player_level", "level", ONE),
+            },
             "p1": {"floor_availability": [0]},
             "p2": {"requirements": {"wood": ONE}, "consumption": {}, "ephemeral": False},
-            "p3": {"termination": [{"factor": "level:player_level", "op": "ge", "target": ONE}],
-                   "reward": {"sparse": "level:player_level",
-                              "dense": {"factor": "closest:LADDER_DOWN", "coefficient": 0.01}}},
+            "p3": {
+                "termination": [{"factor": "level:player_level", "op": "ge", "target": ONE}],
+                "reward": {
+                    "sparse": "level:player_level",
+                    "dense": {"factor": "closest:LADDER_DOWN", "coefficient": 0.01},
+                },
+            },
         },
-    }  # fmt: skip
+    }
     world = World(skills)
     client, provider = client_for(world)
     result = propose_kb(client, "craftax", TUTORIAL, probe=craftax_probe())
     assert [s.skill_name for s in result.kb.skills] == ["Collect Wood", "Enter Dungeon"]
     order = [(p, s) for p, s, _ in world.seen if p in ("floors", "p2")]
-    assert order == [("floors", "Collect Wood"), ("p2", "Collect Wood"),
-                     ("floors", "Enter Dungeon"), ("p2", "Enter Dungeon")]  # fmt: skip
+    assert order == [
+        ("floors", "Collect Wood"),
+        ("p2", "Collect Wood"),
+        ("floors", "Enter Dungeon"),
+        ("p2", "Enter Dungeon"),
+    ]
     assert "`floor_availability`" in provider.requests[0].messages[0].content  # Phase 1
     p2_prompts = [r.messages[0].content for r in provider.requests if phase_of(r) == "p2"]
     assert "FLOOR NOTE for Enter Dungeon" in p2_prompts[1]
@@ -412,10 +467,19 @@ def test_pipeline_over_the_real_openai_client_survives_transport_faults(
     cache = ResponseCache(tmp_path / "cache.sqlite")
 
     def client(offline: bool) -> LLMClient:
-        provider = OpenAIProvider("test-model", base_url=openai_server.base_url,
-                                  api_key="sk-test-SECRET123", timeout_s=0.5)  # fmt: skip
-        return LLMClient(provider, cache=cache, offline=offline, sleep=lambda _: None,
-                         log_path=tmp_path / "calls.jsonl")  # fmt: skip
+        provider = OpenAIProvider(
+            "test-model",
+            base_url=openai_server.base_url,
+            api_key="sk-test-SECRET123",
+            timeout_s=0.5,
+        )
+        return LLMClient(
+            provider,
+            cache=cache,
+            offline=offline,
+            sleep=lambda _: None,
+            log_path=tmp_path / "calls.jsonl",
+        )
 
     online = client(offline=False)
     first = propose_kb(online, "classic", TUTORIAL, probe=classic_probe)

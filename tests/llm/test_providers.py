@@ -112,10 +112,20 @@ def test_openai_base_url_from_environment(openai_server, monkeypatch):
 def test_missing_usage_counts_zero(openai_server):
     openai_server.status(
         200,
-        {"id": "x", "object": "chat.completion", "created": 0, "model": "gpt-test",
-         "choices": [{"index": 0, "message": {"role": "assistant", "content": "hi"},
-                      "finish_reason": "stop"}]},
-    )  # fmt: skip
+        {
+            "id": "x",
+            "object": "chat.completion",
+            "created": 0,
+            "model": "gpt-test",
+            "choices": [
+                {
+                    "index": 0,
+                    "message": {"role": "assistant", "content": "hi"},
+                    "finish_reason": "stop",
+                }
+            ],
+        },
+    )
     completion = openai(openai_server).complete(request(Message("user", "hi")))
     assert completion.text == "hi" and completion.usage.input_tokens == 0
 
@@ -123,9 +133,15 @@ def test_missing_usage_counts_zero(openai_server):
 @pytest.mark.parametrize("make", [openai, anthropic])
 @pytest.mark.parametrize(
     ("status", "headers", "retry_after"),
-    [(429, {"retry-after": "7"}, 7.0), (429, {"retry-after-ms": "250"}, 0.25), (500, {}, None),
-     (503, {}, None), (529, {}, None), (408, {}, None)],
-)  # fmt: skip
+    [
+        (429, {"retry-after": "7"}, 7.0),
+        (429, {"retry-after-ms": "250"}, 0.25),
+        (500, {}, None),
+        (503, {}, None),
+        (529, {}, None),
+        (408, {}, None),
+    ],
+)
 def test_transient_statuses(openai_server, make, status, headers, retry_after):
     openai_server.status(status, headers=headers)
     with pytest.raises(TransientError) as info:

@@ -35,9 +35,14 @@ def test_fill_replaces_placeholders_and_keeps_json_braces() -> None:
     assert '{"skill_name": "Enter Dungeon"}' in text and "Floors go down." in text
     assert "{{" not in text
     reward = load_template("phase3_reward").fill(
-        env_title="Craftax-Classic", state_space="S", distances="D", skill="{}",
-        max_conditions=4, max_coefficient=0.01, health_penalty=0.1,
-    )  # fmt: skip
+        env_title="Craftax-Classic",
+        state_space="S",
+        distances="D",
+        skill="{}",
+        max_conditions=4,
+        max_coefficient=0.01,
+        health_penalty=0.1,
+    )
     assert '{"factor": "wood", "op": "ge", "target": "lambda n: n"}' in reward
 
 

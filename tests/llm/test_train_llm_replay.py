@@ -5,22 +5,21 @@ from __future__ import annotations
 import json
 import re
 
+from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.learner import ScalarConfig
+from scalar.algos.scalar.review import AnalysisConfig
+from scalar.algos.scalar.run_analyst import LLMSettings
+from scalar.algos.scalar.spec_history import load_versions
 from scalar.envs.craftax import EnvConfig
-from scalar.experiments.analysis_loop import AnalysisConfig
-from scalar.experiments.analysts import LLMSettings
-from scalar.experiments.curriculum import TrainRunConfig, train_scalar
 from scalar.experiments.rundir import RunDir
-from scalar.experiments.spec_history import load_versions
 from scalar.rl.config import PPOConfig
-from scalar.rl.scalar_learner import ScalarConfig
 
 
 def analyst_model(body) -> str:
     """A stand-in model: asks Place Table for 5 wood, leaves every other skill alone."""
     prompt = body["messages"][-1]["content"]
     name = re.search(r'"skill_name":\s*"([^"]+)"', prompt).group(1)
-    answer = {"skill_name": name, "failure_analysis": "scripted",
-              "suggested_prerequisites": []}  # fmt: skip
+    answer = {"skill_name": name, "failure_analysis": "scripted", "suggested_prerequisites": []}
     if name == "Place Table":
         answer["updated_requirements"] = {"wood": "lambda n: 5"}
     return json.dumps(answer)
@@ -30,9 +29,16 @@ def config(llm: LLMSettings) -> TrainRunConfig:
     ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
     # never graduates, always gets failure analysis: one review per skill attempt
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
-    return TrainRunConfig(EnvConfig("classic"), ppo, ScalarConfig(max_skills=24, max_plan=4),
-                          goal="place_table", frames_per_skill=8 * 16 * 2, graduate_at=1.0,
-                          analysis=analysis, llm=llm)  # fmt: skip
+    return TrainRunConfig(
+        EnvConfig("classic"),
+        ppo,
+        ScalarConfig(max_skills=24, max_plan=4),
+        goal="place_table",
+        frames_per_skill=8 * 16 * 2,
+        graduate_at=1.0,
+        analysis=analysis,
+        llm=llm,
+    )
 
 
 def test_llm_analysis_restarts_a_skill_and_the_run_replays_with_no_calls(
@@ -49,8 +55,10 @@ def test_llm_analysis_restarts_a_skill_and_the_run_replays_with_no_calls(
         ("Place Table", {"requirements": {"wood": ["lambda n: 4", "lambda n: 5"]}})
     ]
     assert versions[0]["analyst"] == "llm" and versions[0]["details"]["cross_check"]
-    assert [(r.skill, r.restarts) for r in library.records] == [("Collect Wood", 0),
-                                                                 ("Place Table", 1)]  # fmt: skip
+    assert [(r.skill, r.restarts) for r in library.records] == [
+        ("Collect Wood", 0),
+        ("Place Table", 1),
+    ]
     log = [json.loads(line) for line in (first.path / "llm_calls.jsonl").read_text().splitlines()]
     assert len(log) >= calls
 

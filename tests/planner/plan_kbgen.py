@@ -132,6 +132,12 @@ def heavy_chains(draw) -> KnowledgeBase:
         for resource in ("wood", "stone") if i else ("wood",):
             amount = draw(st.integers(1, 3))
             requirements[resource] = consumption[resource] = f"lambda n: {amount}"
-        skills.append({"skill_name": f"Make {tool}", "gain": _gain(tool, False),
-                       "requirements": requirements, "consumption": consumption})  # fmt: skip
+        skills.append(
+            {
+                "skill_name": f"Make {tool}",
+                "gain": _gain(tool, False),
+                "requirements": requirements,
+                "consumption": consumption,
+            }
+        )
     return _kb(skills)

@@ -81,15 +81,27 @@ def test_feasibility_is_layered_not_kb_ordered() -> None:
 def test_higher_tier_is_novel() -> None:
     kb = KnowledgeBase.model_validate(
         {
-            "schema_version": 1, "env": "craftax", "tutorial": "t", "provenance": "test",
+            "schema_version": 1,
+            "env": "craftax",
+            "tutorial": "t",
+            "provenance": "test",
             "skills": [
-                {"skill_name": "Wood Pick", "gain": {"pickaxe": {"type": "inventory", "expression": "lambda n: 1"}}},
-                {"skill_name": "Stone Pick", "gain": {"pickaxe": {"type": "inventory", "expression": "lambda n: 2"}},
-                 "requirements": {"pickaxe": "lambda n: 1"}},
-                {"skill_name": "Wood Pick Again", "gain": {"pickaxe": {"type": "inventory", "expression": "lambda n: 1"}}},
+                {
+                    "skill_name": "Wood Pick",
+                    "gain": {"pickaxe": {"type": "inventory", "expression": "lambda n: 1"}},
+                },
+                {
+                    "skill_name": "Stone Pick",
+                    "gain": {"pickaxe": {"type": "inventory", "expression": "lambda n: 2"}},
+                    "requirements": {"pickaxe": "lambda n: 1"},
+                },
+                {
+                    "skill_name": "Wood Pick Again",
+                    "gain": {"pickaxe": {"type": "inventory", "expression": "lambda n: 1"}},
+                },
             ],
         }
-    )  # fmt: skip
+    )
     report = validate_skills(kb)
     assert report.accepted == ("Wood Pick", "Stone Pick")
     assert [d.skill for d in report.discarded] == ["Wood Pick Again"]

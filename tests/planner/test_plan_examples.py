@@ -60,8 +60,12 @@ def test_stone_pickaxe_has_the_papers_shape_with_minimal_counts(kb_factory) -> N
     kb = kb_factory()
     result = plan(kb, SkillGoal("Make Stone Pickaxe"))
     assert shape(result) == [
-        "Collect Wood", "Place Table", "Make Wood Pickaxe", "Collect Stone", "Make Stone Pickaxe"
-    ]  # fmt: skip
+        "Collect Wood",
+        "Place Table",
+        "Make Wood Pickaxe",
+        "Collect Stone",
+        "Make Stone Pickaxe",
+    ]
     k, m = result.steps[0].n, result.steps[3].n
     # k and m from the KB: wood must cover the table, then the wood pickaxe, then the stone pickaxe.
     req = {
@@ -166,20 +170,44 @@ def test_merge_matches_appendix_d2_example() -> None:
     """'If PlaceCraftingTable requires 4 wood, CraftPickaxe requires {6 wood, 1 iron}.'"""
     kb = KnowledgeBase.model_validate(
         {
-            "schema_version": 1, "env": "classic", "tutorial": "t", "provenance": "test",
+            "schema_version": 1,
+            "env": "classic",
+            "tutorial": "t",
+            "provenance": "test",
             "skills": [
-                {"skill_name": "Get Wood", "gain": {"wood": {"type": "inventory", "expression": "lambda n: n"}}},
-                {"skill_name": "Get Iron", "gain": {"iron": {"type": "inventory", "expression": "lambda n: n"}}},
-                {"skill_name": "Place Table", "ephemeral": True,
-                 "gain": {"achievement:PLACE_TABLE": {"type": "achievement", "expression": "lambda n: 1"}},
-                 "requirements": {"wood": "lambda n: 4"}, "consumption": {"wood": "lambda n: 4"}},
-                {"skill_name": "Craft Pickaxe",
-                 "gain": {"iron_pickaxe": {"type": "inventory", "expression": "lambda n: 1"}},
-                 "requirements": {"wood": "lambda n: 2", "iron": "lambda n: 1", "achievement:PLACE_TABLE": "lambda n: 1"},
-                 "consumption": {"wood": "lambda n: 2", "iron": "lambda n: 1"}},
+                {
+                    "skill_name": "Get Wood",
+                    "gain": {"wood": {"type": "inventory", "expression": "lambda n: n"}},
+                },
+                {
+                    "skill_name": "Get Iron",
+                    "gain": {"iron": {"type": "inventory", "expression": "lambda n: n"}},
+                },
+                {
+                    "skill_name": "Place Table",
+                    "ephemeral": True,
+                    "gain": {
+                        "achievement:PLACE_TABLE": {
+                            "type": "achievement",
+                            "expression": "lambda n: 1",
+                        }
+                    },
+                    "requirements": {"wood": "lambda n: 4"},
+                    "consumption": {"wood": "lambda n: 4"},
+                },
+                {
+                    "skill_name": "Craft Pickaxe",
+                    "gain": {"iron_pickaxe": {"type": "inventory", "expression": "lambda n: 1"}},
+                    "requirements": {
+                        "wood": "lambda n: 2",
+                        "iron": "lambda n: 1",
+                        "achievement:PLACE_TABLE": "lambda n: 1",
+                    },
+                    "consumption": {"wood": "lambda n: 2", "iron": "lambda n: 1"},
+                },
             ],
         }
-    )  # fmt: skip
+    )
     merged = plan(kb, SkillGoal("Craft Pickaxe"), merge_ephemeral=True)
     assert merged.steps[-1].requirements == {"wood": 6, "iron": 1}
     explicit = plan(kb, SkillGoal("Craft Pickaxe"))
@@ -249,14 +277,24 @@ def test_cycle_is_a_clear_error_not_a_hang() -> None:
 def test_requirement_above_cap_is_reported() -> None:
     kb = KnowledgeBase.model_validate(
         {
-            "schema_version": 1, "env": "classic", "tutorial": "t", "provenance": "test",
+            "schema_version": 1,
+            "env": "classic",
+            "tutorial": "t",
+            "provenance": "test",
             "skills": [
-                {"skill_name": "Get Wood", "gain": {"wood": {"type": "inventory", "expression": "lambda n: n"}}},
-                {"skill_name": "Make Many", "gain": {"wood_sword": {"type": "inventory", "expression": "lambda n: 1"}},
-                 "requirements": {"wood": "lambda n: 6*n"}, "consumption": {"wood": "lambda n: 6*n"}},
+                {
+                    "skill_name": "Get Wood",
+                    "gain": {"wood": {"type": "inventory", "expression": "lambda n: n"}},
+                },
+                {
+                    "skill_name": "Make Many",
+                    "gain": {"wood_sword": {"type": "inventory", "expression": "lambda n: 1"}},
+                    "requirements": {"wood": "lambda n: 6*n"},
+                    "consumption": {"wood": "lambda n: 6*n"},
+                },
             ],
         }
-    )  # fmt: skip
+    )
     with pytest.raises(PlanningError, match="above the cap 9"):
         plan(kb, SkillGoal("Make Many", 2))
     assert plan(kb, SkillGoal("Make Many", 1)).steps[0].n == 6

@@ -36,9 +36,13 @@ def test_random_feasible_kbs_plan_to_their_goal(merge: bool, data) -> None:
     assert time.perf_counter() - started < 2.0
     # An independent re-run of the steps from the specs.
     run = simulate(
-        kb.skills, result.steps, REGISTRY, initial_state(REGISTRY),
-        merge_ephemeral=merge, final_may_repeat=isinstance(goal, SkillGoal),
-    )  # fmt: skip
+        kb.skills,
+        result.steps,
+        REGISTRY,
+        initial_state(REGISTRY),
+        merge_ephemeral=merge,
+        final_may_repeat=isinstance(goal, SkillGoal),
+    )
     assert tuple(run.states) == result.states
     for state in result.states:
         for key, value in state.items():
@@ -103,10 +107,12 @@ def test_cycles_are_reported_quickly(data) -> None:
         (a, b)
         for a in kb.skills
         for b in kb.skills
-        if a is not b and a.primary_gain in b.requirements and not a.requirements.get(b.primary_gain)
+        if a is not b
+        and a.primary_gain in b.requirements
+        and not a.requirements.get(b.primary_gain)
         and sum(1 for s in kb.skills if a.primary_gain in s.gain) == 1
         and sum(1 for s in kb.skills if b.primary_gain in s.gain) == 1
-    ]  # fmt: skip
+    ]
     if not pairs:
         return
     a, b = data.draw(st.sampled_from(pairs))

@@ -32,10 +32,16 @@ def test_plan_true_kb_totals_as_json(invoke) -> None:
     data = json.loads(result.stdout)
     assert data["collected"] == {"wood": 5, "stone": 3, "coal": 1, "iron": 1, "diamond": 1}
     assert data["steps"][0] == {
-        "index": 1, "skill": "Collect Wood", "n": 5, "layer": 1, "absorbed": [],
-        "requirements": {}, "consumption": {}, "gain": {"wood": 5, "achievement:COLLECT_WOOD": 1},
+        "index": 1,
+        "skill": "Collect Wood",
+        "n": 5,
+        "layer": 1,
+        "absorbed": [],
+        "requirements": {},
+        "consumption": {},
+        "gain": {"wood": 5, "achievement:COLLECT_WOOD": 1},
         "inventory_after": {"wood": 5},
-    }  # fmt: skip
+    }
     assert data["steps"][-1]["skill"] == "Collect Diamond"
 
 

@@ -83,15 +83,28 @@ def test_ppo_loss_matches_reference():
     np.testing.assert_allclose(float(info.entropy), ref_ent, rtol=1e-4, atol=1e-6)
 
 
-def test_ppo_loss_weights_mask_samples():
-    B, A = 8, 3
-    logits = jnp.zeros((B, A))
+def test_ppo_loss_sums_the_value_losses_of_several_streams():
+    """RND's extrinsic and intrinsic critics: one clipped value loss per stream, added."""
+    k = jax.random.split(jax.random.PRNGKey(1), 5)
+    B, A = 32, 4
+    logits = jax.random.normal(k[0], (B, A))
+    values = jax.random.normal(k[1], (B, 2))
     batch = Batch(
-        jnp.zeros((B, 1)), jnp.zeros(B, jnp.int32), jnp.full(B, -np.log(3.0)),
-        jnp.zeros(B), jnp.arange(B, dtype=jnp.float32), jnp.ones(B),
-    )  # fmt: skip
-    w = jnp.array([1, 1, 1, 1, 0, 0, 0, 0], jnp.float32)
-    _, masked = ppo_loss(logits, jnp.zeros(B), batch, 0.2, 0.5, 0.0, weights=w)
-    half = jax.tree.map(lambda x: x[:4], batch)
-    _, direct = ppo_loss(logits[:4], jnp.zeros(4), half, 0.2, 0.5, 0.0)
-    np.testing.assert_allclose(float(masked.total), float(direct.total), rtol=1e-5)
+        obs=jnp.zeros((B, 1)),
+        actions=jnp.zeros(B, jnp.int32),
+        log_probs=jnp.full(B, -np.log(4.0)),
+        values=jax.random.normal(k[2], (B, 2)),
+        advantages=jax.random.normal(k[3], (B,)),
+        targets=jax.random.normal(k[4], (B, 2)),
+    )
+    _, both = ppo_loss(logits, values, batch, 0.2, 0.5, 0.0)
+    per_stream = []
+    for s in range(2):
+        one = batch._replace(values=batch.values[:, s], targets=batch.targets[:, s])
+        per_stream.append(float(ppo_loss(logits, values[:, s], one, 0.2, 0.5, 0.0)[1].value))
+    np.testing.assert_allclose(float(both.value), sum(per_stream), rtol=1e-5)
+    np.testing.assert_allclose(
+        float(both.policy),
+        float(ppo_loss(logits, values[:, 0], one, 0.2, 0.5, 0.0)[1].policy),
+        rtol=1e-6,
+    )

@@ -40,11 +40,24 @@ def test_craftax_kb_covers_overworld_dungeon_and_mines() -> None:
     kb = load_bundled_kb("craftax")
     gained = {key for skill in kb.skills for key in skill.gain}
     needed = {
-        "wood", "stone", "coal", "iron", "diamond", "pickaxe", "sword", "arrows", "torches", "bow",
-        "achievement:PLACE_TABLE", "achievement:PLACE_FURNACE", "achievement:ENTER_DUNGEON",
-        "achievement:FIND_BOW", "level:monsters_killed_1", "achievement:ENTER_GNOMISH_MINES",
+        "wood",
+        "stone",
+        "coal",
+        "iron",
+        "diamond",
+        "pickaxe",
+        "sword",
+        "arrows",
+        "torches",
+        "bow",
+        "achievement:PLACE_TABLE",
+        "achievement:PLACE_FURNACE",
+        "achievement:ENTER_DUNGEON",
+        "achievement:FIND_BOW",
+        "level:monsters_killed_1",
+        "achievement:ENTER_GNOMISH_MINES",
         "level:player_level",
-    }  # fmt: skip
+    }
     assert needed <= gained
     ladder = kb.skill("Enter Gnomish Mines")
     assert ladder.requirements["level:monsters_killed_1"](1) == 8

@@ -22,8 +22,7 @@ def test_classic_hand_built_state(classic_env, classic_reset, classic_observe):
     grid = grid.at[r + 2, c + 1].set(TABLE).at[r, c - 1].set(TREE).at[r - 4, c].set(TREE)
     inv = state.inventory.replace(wood=3, stone=2, stone_pickaxe=1)
     ach = state.achievements.at[0].set(True).at[13].set(True)
-    state = state.replace(map=grid, inventory=inv, achievements=ach, player_health=7,
-                          player_food=5)  # fmt: skip
+    state = state.replace(map=grid, inventory=inv, achievements=ach, player_health=7, player_food=5)
     z, obs = _z(classic_env, classic_observe, state)
     assert (z["wood"], z["stone"], z["stone_pickaxe"], z["wood_pickaxe"]) == (3, 2, 1, 0)
     assert z["achievement:COLLECT_WOOD"] == 1 and z["achievement:MAKE_STONE_PICKAXE"] == 1
@@ -50,8 +49,9 @@ def test_craftax_hand_built_state(craftax_env, craftax_reset, craftax_observe):
     items = state.item_map.at[level, r - 2, c].set(2)  # LADDER_DOWN two rows up
     inv = state.inventory.replace(pickaxe=2, armour=jnp.array([1, 0, 2, 0]), arrows=4)
     killed = state.monsters_killed.at[level].set(5)
-    state = state.replace(player_level=level, item_map=items, inventory=inv,
-                          monsters_killed=killed, player_mana=6)  # fmt: skip
+    state = state.replace(
+        player_level=level, item_map=items, inventory=inv, monsters_killed=killed, player_mana=6
+    )
     z, _ = _z(craftax_env, craftax_observe, state)
     assert (z["pickaxe"], z["arrows"], z["armour_helmet"], z["armour_leggings"]) == (2, 4, 1, 2)
     assert z["level:player_level"] == 1

@@ -19,8 +19,14 @@ def test_craftax_reads_the_real_achievement_enum():
     assert len(reg.achievements) == len(Achievement)
     for name, idx in zip(reg.achievements, reg.achievement_ids):
         assert Achievement[name].value == idx
-    for name in ("level:player_level", "level:monsters_killed_1", "intrinsic:mana",
-                 "closest:LADDER_DOWN", "pickaxe", "bow"):  # fmt: skip
+    for name in (
+        "level:player_level",
+        "level:monsters_killed_1",
+        "intrinsic:mana",
+        "closest:LADDER_DOWN",
+        "pickaxe",
+        "bow",
+    ):
         assert name in reg
 
 

@@ -5,7 +5,7 @@ the step it terminated (success) or its episode ended (failure). It holds z_star
 every timestep where a countable factor (inventory, achievements, intrinsics,
 levels) changed with the action taken, z_end and a count of each action; ``render``
 turns it into the ACTION SUMMARY / TIMESTEPS WITH CHANGES text of the paper's
-analysis prompts. Host code: built from the arrays of :mod:`scalar.rl.record`.
+analysis prompts. Host code: built from the arrays of :mod:`scalar.algos.scalar.record`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
-Outcome = Literal["success", "death", "timeout", "unfinished"]
+ExecutionEnd = Literal["success", "death", "timeout", "unfinished"]
 """unfinished: still running when the recording ended (a failure to finish in time)."""
 
 COUNTED_KINDS = ("inventory", "achievement", "intrinsic", "level")
@@ -37,7 +37,7 @@ class Execution:
     skill: str
     n: int
     """The count parameter the plan ran the skill with."""
-    outcome: Outcome
+    outcome: ExecutionEnd
     z_start: dict[str, float]
     """Counted factors when the skill became active."""
     z_end: dict[str, float]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -20,8 +19,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-baseline_app = typer.Typer(help="Train a baseline agent.", no_args_is_help=True)
-app.add_typer(baseline_app, name="baseline")
 
 console = Console(stderr=True)
 
@@ -53,73 +50,123 @@ def _default_out(kind: str, env: str) -> Path:
     return Path("runs") / f"{kind}-{env}-{stamp}"
 
 
-@baseline_app.command("ppo-fc")
-def baseline_ppo_fc(
+def _algorithm_list(kind: str) -> str:
+    from scalar.algos import REGISTRY
+
+    return "; ".join(f"{name}: {e.summary}" for name, e in REGISTRY.items() if e.kind == kind)
+
+
+def _baseline_config(algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings):
+    """Resolve the flags into a BaselineRunConfig, or fail with one line."""
+    from scalar.algos import entry, get_algorithm
+    from scalar.envs.craftax import EnvConfig
+    from scalar.experiments.baseline import BaselineRunConfig
+    from scalar.rl.algorithm import UnknownAlgorithmError, parse_setting
+    from scalar.rl.config import derive
+
+    check_env(env)
+    try:
+        if entry(algo).kind != "baseline":
+            fail(f"{algo} is not a baseline; train it with `scalar train`")
+        algorithm = get_algorithm(algo)
+    except UnknownAlgorithmError as err:
+        fail(str(err))
+    if frames <= 0:
+        fail(f"--frames must be > 0, got {frames}")
+    if num_envs is not None and num_envs <= 0:
+        fail(f"--num-envs must be > 0, got {num_envs}")
+    if checkpoint_every <= 0:
+        fail(f"--checkpoint-every must be > 0, got {checkpoint_every}")
+    try:
+        overrides = dict(parse_setting(algorithm.config_type, s) for s in settings)
+        config = algorithm.preset(preset, num_envs=num_envs, hidden=hidden, **overrides)
+        derive(config, frames)
+    except ValueError as err:
+        fail(str(err))
+    return BaselineRunConfig(
+        algorithm.name, EnvConfig(name=env), config, frames, seed, checkpoint_every=checkpoint_every
+    )
+
+
+@app.command(
+    "baseline", help="Train a baseline agent. ALGO is one of: " + _algorithm_list("baseline")
+)
+def baseline_cmd(
+    algo: str = typer.Argument(..., help="Registered baseline (see above)."),
     env: str = typer.Option("classic", help="classic (Craftax-Classic) or craftax."),
     frames: int = typer.Option(2_000_000, help="Environment frames to train for."),
     preset: str = typer.Option("cpu", help="Hyperparameter preset: cpu or paper."),
     num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
     hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
+    settings: list[str] = typer.Option(
+        [], "--set", help="Override any config field, KEY=VALUE (repeatable): --set lr=1e-4."
+    ),
     seed: int = typer.Option(0, help="Random seed."),
     out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
     checkpoint_every: int = typer.Option(50, help="Updates between checkpoints."),
     wandb: str | None = typer.Option(None, help="Also log to this wandb project."),
 ) -> None:
-    """Train the PPO-FC baseline (paper Appendix D.3.1) on Craftax's all-achievement reward."""
-    check_env(env)
-    if frames <= 0:
-        fail(f"--frames must be > 0, got {frames}")
-    if num_envs is not None and num_envs <= 0:
-        fail(f"--num-envs must be > 0, got {num_envs}")
-    from scalar import jaxcache
-    from scalar.cli.progress import TrainProgress
-    from scalar.envs.craftax import EnvConfig
-    from scalar.experiments.baseline import BaselineRunConfig, train_baseline
     from scalar.experiments.rundir import RunDir, RunDirError
-    from scalar.experiments.sinks import JsonlSink, TensorBoardSink, WandbSink
-    from scalar.rl.config import derive
-    from scalar.rl.config import preset as make_preset
 
-    try:
-        ppo = make_preset(preset, num_envs=num_envs, hidden=hidden)
-        derive(ppo, frames)
-    except ValueError as err:
-        fail(str(err))
-    cfg = BaselineRunConfig(
-        "ppo_fc", EnvConfig(name=env), ppo, frames, seed, checkpoint_every=checkpoint_every
+    cfg = _baseline_config(
+        algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings
     )
-    out = out or _default_out("ppo_fc", env)
     try:
-        run = RunDir.create(out, cfg.to_dict())
+        run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
     except RunDirError as err:
         fail(str(err))
+    _run_baseline(cfg, run, wandb=wandb)
+
+
+def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> None:
+    from scalar import jaxcache
+    from scalar.cli.progress import TrainProgress
+    from scalar.experiments.baseline import train_baseline
+    from scalar.experiments.sinks import JsonlSink, TensorBoardSink, WandbSink
+    from scalar.rl.checkpoint import CheckpointError
+
     jaxcache.enable()
     sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
     if wandb:
         sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
-    console.print(f"run directory: [bold]{run.path}[/]")
+    console.print(f"{cfg.algo} run directory: [bold]{run.path}[/]")
     progress = TrainProgress(cfg.to_dict()["derived"]["total_frames"], console)
     _sigterm_as_interrupt()
     try:
         with progress:
-            train_baseline(cfg, run, sinks, progress.update)
+            train_baseline(cfg, run, sinks, progress.update, resume=resume)
     except KeyboardInterrupt:
-        console.print(f"interrupted; checkpoint saved in {run.path}")
+        console.print(f"interrupted; checkpoint saved; resume with: scalar resume {run.path}")
         raise typer.Exit(130) from None
+    except CheckpointError as err:
+        fail(str(err))
     finally:
         for sink in sinks:
             sink.close()
     console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
 
 
-def _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate_at,
-                   shared_layers, num_envs, hidden, seed, analysis, llm):  # fmt: skip
+def _scalar_config(
+    env,
+    goal,
+    kb,
+    preset,
+    frames_per_skill,
+    reset_prob,
+    graduate_at,
+    shared_layers,
+    num_envs,
+    hidden,
+    seed,
+    analysis,
+    llm,
+):
+    from scalar.algos import get_algorithm
+    from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
+    from scalar.algos.scalar.learner import ScalarConfig
     from scalar.envs.craftax import EnvConfig
-    from scalar.experiments.curriculum import TrainRunConfig, load_run_kb
     from scalar.planner import PlanningError, parse_goal
     from scalar.rl.config import derive
-    from scalar.rl.config import preset as make_preset
-    from scalar.rl.scalar_learner import ScalarConfig
     from scalar.skills import KBError
 
     check_env(env)
@@ -134,13 +181,21 @@ def _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate
     if kb is not None and not kb.is_file():
         fail(f"--kb {kb}: no such file")
     try:
-        ppo = make_preset(preset, num_envs=num_envs, hidden=hidden)
+        ppo = get_algorithm("scalar").preset(preset, num_envs=num_envs, hidden=hidden)
         derive(ppo, frames_per_skill)
         cfg = TrainRunConfig(
-            EnvConfig(name=env), ppo, ScalarConfig(shared_layers=shared_layers), goal,
-            str(kb.absolute()) if kb else None, frames_per_skill, reset_prob, graduate_at,
-            seed=seed, analysis=analysis, llm=llm,
-        )  # fmt: skip
+            EnvConfig(name=env),
+            ppo,
+            ScalarConfig(shared_layers=shared_layers),
+            goal,
+            str(kb.absolute()) if kb else None,
+            frames_per_skill,
+            reset_prob,
+            graduate_at,
+            seed=seed,
+            analysis=analysis,
+            llm=llm,
+        )
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:
             fail(f"--kb {kb} is a {knowledge.env!r} knowledge base, not {env!r}")
@@ -158,8 +213,8 @@ def _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate
 
 def _run_curriculum(cfg, run) -> None:
     from scalar import jaxcache
+    from scalar.algos.scalar.curriculum import train_scalar
     from scalar.cli.progress import CurriculumView
-    from scalar.experiments.curriculum import train_scalar
     from scalar.experiments.sinks import JsonlSink, TensorBoardSink
 
     jaxcache.enable()
@@ -186,8 +241,8 @@ def _run_curriculum(cfg, run) -> None:
 
 def _llm_settings(spec, base_url, offline, budget_usd, cache):
     """Check the --llm flags (and that a key exists) before anything is created."""
-    from scalar.experiments.analysts import LLMSettings
-    from scalar.llm import default_llm_spec, parse_llm_spec
+    from scalar.algos.scalar.run_analyst import LLMSettings
+    from scalar.llm import default_llm_spec, missing_key, parse_llm_spec
 
     spec = spec or default_llm_spec()
     try:
@@ -196,13 +251,13 @@ def _llm_settings(spec, base_url, offline, budget_usd, cache):
         fail(str(err))
     if budget_usd is not None and budget_usd < 0:
         fail(f"--llm-budget-usd must be >= 0, got {budget_usd}")
-    if provider != "none" and not (base_url or offline):
-        variable = {"openai": "OPENAI_API_KEY", "anthropic": "ANTHROPIC_API_KEY"}[provider]
-        local = provider == "openai" and os.environ.get("OPENAI_BASE_URL")
-        if not os.environ.get(variable) and not local:
-            fail(f"--llm {spec}: {variable} is not set (or pass --llm-base-url)")
-    return LLMSettings(spec, base_url, offline, budget_usd,
-                       str(cache.absolute()) if cache else None)  # fmt: skip
+    if provider != "none" and not offline:
+        problem = missing_key(provider, base_url)
+        if problem:
+            fail(f"--llm {spec}: {problem}")
+    return LLMSettings(
+        spec, base_url, offline, budget_usd, str(cache.absolute()) if cache else None
+    )
 
 
 @app.command("train")
@@ -232,15 +287,27 @@ def train_cmd(
     llm_cache: Path | None = typer.Option(None, help="LLM cache (default: RUN_DIR)."),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
-    from scalar.experiments.analysis_loop import AnalysisConfig
+    from scalar.algos.scalar.review import AnalysisConfig
     from scalar.experiments.rundir import RunDir, RunDirError
 
     if analysis_k <= 0:
         fail(f"--analysis-k must be > 0, got {analysis_k}")
     settings = _llm_settings(llm, llm_base_url, llm_offline, llm_budget_usd, llm_cache)
-    cfg = _scalar_config(env, goal, kb, preset, frames_per_skill, reset_prob, graduate_at,
-                         shared_layers, num_envs, hidden, seed,
-                         AnalysisConfig(enabled=analysis, k=analysis_k), settings)  # fmt: skip
+    cfg = _scalar_config(
+        env,
+        goal,
+        kb,
+        preset,
+        frames_per_skill,
+        reset_prob,
+        graduate_at,
+        shared_layers,
+        num_envs,
+        hidden,
+        seed,
+        AnalysisConfig(enabled=analysis, k=analysis_k),
+        settings,
+    )
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())
     except RunDirError as err:
@@ -249,22 +316,46 @@ def train_cmd(
 
 
 @app.command("resume")
-def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted SCALAR run.")) -> None:
-    """Continue an interrupted SCALAR run from its last completed skill."""
-    from scalar.experiments.curriculum import TrainRunConfig
+def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted run.")) -> None:
+    """Continue an interrupted run: a baseline from its latest checkpoint, SCALAR from its
+    last completed skill."""
+    from scalar.algos import entry
     from scalar.experiments.rundir import RunDir, RunDirError
+    from scalar.rl.algorithm import UnknownAlgorithmError
 
     try:
         run = RunDir.open(run_dir)
         config = run.config
-        if config.get("algo") != "scalar":
-            fail(f"{run_dir} is not a SCALAR run (algo: {config.get('algo')})")
+        kind = entry(run.algo).kind
         if run.status.get("state") == "finished":
             fail(f"{run_dir} is already finished")
-        cfg = TrainRunConfig.from_dict(config)
-    except (RunDirError, KeyError, TypeError) as err:
+        RESUME[kind](run, config)
+    except (RunDirError, UnknownAlgorithmError) as err:
         fail(f"{run_dir}: cannot resume ({err})")
+
+
+def _resume_baseline(run, config: dict) -> None:
+    from scalar.experiments.baseline import BaselineRunConfig
+
+    try:
+        cfg = BaselineRunConfig.from_dict(config)
+    except ValueError as err:
+        fail(f"{run.path}: cannot resume ({err})")
+    _run_baseline(cfg, run, resume=True)
+
+
+def _resume_scalar(run, config: dict) -> None:
+    from scalar.algos.scalar.curriculum import TrainRunConfig
+
+    try:
+        cfg = TrainRunConfig.from_dict(config)
+    except (KeyError, TypeError, ValueError) as err:
+        fail(f"{run.path}: cannot resume ({err})")
     _run_curriculum(cfg, run)
+
+
+RESUME = {"baseline": _resume_baseline, "skills": _resume_scalar}
+"""How a run of each registry kind resumes."""
 
 
 @app.command("analyze")
@@ -275,7 +366,8 @@ def analyze_cmd(
 ) -> None:
     """Trajectory analysis after training (online adaptation): revise the library's specs."""
     from scalar import jaxcache
-    from scalar.experiments.adapt import analyze_run
+    from scalar.algos import entry
+    from scalar.algos.scalar.adapt import analyze_run
     from scalar.experiments.rundir import RunDir, RunDirError
     from scalar.llm.base import LLMError
 
@@ -283,9 +375,9 @@ def analyze_cmd(
         fail(f"--rounds must be > 0, got {rounds}")
     try:
         run = RunDir.open(run_dir)
-        if run.config.get("algo") != "scalar":
-            fail(f"{run_dir} is not a SCALAR run (algo: {run.config.get('algo')})")
-        if not (run.path / "library" / "library.json").is_file():
+        if entry(run.algo).kind != "skills":
+            fail(f"{run_dir} is not a SCALAR run (algo: {run.algo}); analysis reviews skills")
+        if not (run.path / "library" / "meta.json").is_file():
             fail(f"{run_dir} has no skill library yet")
         jaxcache.enable()
         revisions = analyze_run(run, rounds=rounds, seed=seed)
@@ -304,7 +396,7 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
     """The counts trajectory analysis corrected in a run, before and after (cf. Figure 3)."""
     from rich.table import Table
 
-    from scalar.experiments.spec_history import count_changes
+    from scalar.algos.scalar.spec_history import count_changes
 
     if not (run_dir / "config.json").is_file():
         fail(f"{run_dir} is not a run directory (no config.json)")
@@ -316,8 +408,16 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
     for column in ("skill", "v", "field", "factor", "before", "after", "analyst", "evidence"):
         table.add_column(column)
     for r in rows:
-        table.add_row(r.skill, str(r.version), r.field, r.factor, r.before or "-", r.after or "-",
-                      r.analyst, r.evidence)  # fmt: skip
+        table.add_row(
+            r.skill,
+            str(r.version),
+            r.field,
+            r.factor,
+            r.before or "-",
+            r.after or "-",
+            r.analyst,
+            r.evidence,
+        )
     Console(width=None if sys.stdout.isatty() else 160).print(table)
 
 
@@ -340,38 +440,33 @@ def eval_cmd(
         fail(f"--episodes must be >= 1, got {episodes}")
     if max_steps is not None and max_steps < 1:
         fail(f"--max-steps must be >= 1, got {max_steps}")
-    from scalar import jaxcache
-    from scalar.cli.progress import EvalProgress, print_eval_table
-    from scalar.envs.craftax import EnvConfig
-    from scalar.experiments import evaluate as ev
-    from scalar.experiments.rundir import RunDir, RunDirError, write_json_atomic
-    from scalar.rl.checkpoint import CheckpointError, load_policy
+    from scalar.algos import entry
+    from scalar.experiments.rundir import RunDir, RunDirError
+    from scalar.rl.algorithm import UnknownAlgorithmError
 
     if random_policy:
         check_env(env)
-        env_cfg = EnvConfig(name=env)
-        from scalar.envs.craftax import CraftaxEnv
+        return _eval_random(env, episodes, seed, max_steps, out)
+    if run_dir is None:
+        fail("give a RUN_DIR to evaluate, or --random --env ENV")
+    try:
+        opened = RunDir.open(run_dir)
+        kind = entry(opened.algo).kind
+    except (RunDirError, UnknownAlgorithmError) as err:
+        fail(str(err))
+    EVALUATE[kind](opened, episodes, seed, max_steps, out)
 
-        policy = ev.random_policy(CraftaxEnv(env_cfg).num_actions)
-        name = "random"
-    else:
-        if run_dir is None:
-            fail("give a RUN_DIR to evaluate, or --random --env ENV")
-        try:
-            opened = RunDir.open(run_dir)
-            if opened.config.get("algo") == "scalar":
-                return _eval_scalar(opened, episodes, seed, max_steps, out)
-            ckpt = opened.require_finished()
-            network, env_cfg, params, meta = load_policy(ckpt)
-        except (RunDirError, CheckpointError) as err:
-            fail(str(err))
-        policy = ev.network_policy(network, params)
-        name = f"{meta.get('algo', network.kind)}@{meta.get('frames', '?')}"
+
+def _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target) -> None:
+    from scalar import jaxcache
+    from scalar.cli.progress import EvalProgress, print_eval_table
+    from scalar.experiments.evaluate import evaluate
+    from scalar.experiments.rundir import write_json_atomic
+
     jaxcache.enable()
     with EvalProgress(episodes, console) as bar:
-        result = ev.evaluate(env_cfg, policy, name, episodes, seed, max_steps, progress=bar.update)
+        result = evaluate(env_cfg, policy, name, episodes, seed, max_steps, progress=bar.update)
     print_eval_table(result)
-    target = out or (run_dir / "eval.json" if run_dir and not random_policy else None)
     if target:
         write_json_atomic(Path(target), result.to_dict())
         console.print(f"wrote {target}")
@@ -379,12 +474,33 @@ def eval_cmd(
         sys.stdout.write(json.dumps(result.to_dict()) + "\n")
 
 
+def _eval_random(env, episodes, seed, max_steps, out) -> None:
+    from scalar.envs.craftax import CraftaxEnv, EnvConfig
+    from scalar.experiments.evaluate import random_policy
+
+    env_cfg = EnvConfig(name=env)
+    policy = random_policy(CraftaxEnv(env_cfg).num_actions)
+    _run_eval(env_cfg, policy, "random", episodes, seed, max_steps, out)
+
+
+def _eval_baseline(run, episodes, seed, max_steps, out) -> None:
+    from scalar.experiments.rundir import RunDirError
+    from scalar.rl.checkpoint import CheckpointError, load_policy
+
+    try:
+        policy, env_cfg, meta = load_policy(run.require_finished())
+    except (RunDirError, CheckpointError) as err:
+        fail(str(err))
+    name = f"{meta['algo']}@{meta.get('frames', '?')}"
+    _run_eval(env_cfg, policy, name, episodes, seed, max_steps, out or run.path / "eval.json")
+
+
 def _eval_scalar(run, episodes, seed, max_steps, out) -> None:
     from scalar import jaxcache
+    from scalar.algos.scalar.curriculum import TrainRunConfig
+    from scalar.algos.scalar.evaluate import evaluate_scalar
+    from scalar.algos.scalar.library import load_library
     from scalar.cli.progress import EvalProgress, print_scalar_eval
-    from scalar.experiments.curriculum import TrainRunConfig
-    from scalar.experiments.evaluate_scalar import evaluate_scalar
-    from scalar.experiments.library import load_library
     from scalar.experiments.rundir import RunDirError, write_json_atomic
     from scalar.rl.checkpoint import CheckpointError
 
@@ -397,12 +513,24 @@ def _eval_scalar(run, episodes, seed, max_steps, out) -> None:
         fail(str(err))
     jaxcache.enable()
     with EvalProgress(episodes, console) as bar:
-        result = evaluate_scalar(library, cfg.env, cfg.goal, cfg.scalar.max_plan, episodes, seed,
-                                 max_steps, progress=bar.update)  # fmt: skip
+        result = evaluate_scalar(
+            library,
+            cfg.env,
+            cfg.goal,
+            cfg.scalar.max_plan,
+            episodes,
+            seed,
+            max_steps,
+            progress=bar.update,
+        )
     print_scalar_eval(result)
     target = Path(out) if out else run.path / "eval.json"
     write_json_atomic(target, result)
     console.print(f"wrote {target}")
+
+
+EVALUATE = {"baseline": _eval_baseline, "skills": _eval_scalar}
+"""How a finished run of each registry kind is evaluated."""
 
 
 @app.command("bench")
@@ -412,7 +540,10 @@ def bench_cmd(
     hidden: int = typer.Option(512, help="PPO-FC layer width."),
     steps: int = typer.Option(32, help="Steps per timed call."),
     rounds: int = typer.Option(5, help="Timed rounds (median reported)."),
-    no_ppo: bool = typer.Option(False, help="Skip the PPO-FC training variant."),
+    algo: list[str] = typer.Option(
+        ["ppo-fc"], help="Baselines whose training update to time (repeatable)."
+    ),
+    no_ppo: bool = typer.Option(False, help="Time the env variants only (no training)."),
     scalar: bool = typer.Option(
         False, "--scalar", help="Also SCALAR training / PPO-FC with envs over 1, 4, 8, 16 skills."
     ),
@@ -430,7 +561,8 @@ def bench_cmd(
     results = []
     for n in num_envs:
         console.print(f"[bold]{env}[/], {n} envs, width {hidden}")
-        res = run_bench(env, n, hidden, steps, rounds, not no_ppo, log=console.print)
+        algos = () if no_ppo else tuple(algo)
+        res = run_bench(env, n, hidden, steps, rounds, algos, log=console.print)
         print_bench(res)
         results.append(res.to_dict())
         if scalar:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -16,10 +18,42 @@ from rich.table import Table
 from scalar.experiments.baseline import leading_achievements
 
 
+def _duration(seconds: float) -> str:
+    seconds = int(max(seconds, 0))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
+
+
+class PlainLines:
+    """Progress as plain lines, at most one per ``every`` seconds: what a log file, a pipe
+    or a cluster job's output gets instead of a live bar (which would be cut into columns)."""
+
+    def __init__(self, console: Console, every: float = 15.0):
+        self.console, self.every, self.last = console, every, 0.0
+        self.start = time.monotonic()
+
+    def line(self, text: str, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self.last >= self.every:
+            self.last = now
+            self.console.print(
+                f"[{_duration(now - self.start)}] {text}", highlight=False, soft_wrap=True
+            )
+
+    def eta(self, done: float, total: float) -> str:
+        elapsed = time.monotonic() - self.start
+        if done <= 0:
+            return "?"
+        return _duration(elapsed * (total - done) / done)
+
+
 class TrainProgress:
-    """Frames, SPS, ETA and the leading achievement rates of a training run."""
+    """Frames, SPS, ETA and the leading achievement rates of a training run (a live bar on
+    a terminal, plain lines otherwise)."""
 
     def __init__(self, total_frames: int, console: Console):
+        self.total = total_frames
+        self.plain = None if console.is_terminal else PlainLines(console)
         self.progress = Progress(
             TextColumn("[bold]train"),
             BarColumn(),
@@ -35,11 +69,13 @@ class TrainProgress:
         self.task = self.progress.add_task("train", total=total_frames, sps=0.0, info="compiling…")
 
     def __enter__(self) -> TrainProgress:
-        self.progress.__enter__()
+        if self.plain is None:
+            self.progress.__enter__()
         return self
 
     def __exit__(self, *exc) -> None:
-        self.progress.__exit__(*exc)
+        if self.plain is None:
+            self.progress.__exit__(*exc)
 
     def update(self, record: dict) -> None:
         top = leading_achievements(record, 3)
@@ -47,6 +83,15 @@ class TrainProgress:
         ret = record.get("return_mean")
         if ret is not None:
             info = f"R={ret:.2f} {info}"
+        if self.plain is not None:
+            frames = record["frames"]
+            self.plain.line(
+                f"frames {frames:,}/{self.total:,} ({frames / self.total:.0%})  "
+                f"{record.get('sps', 0.0):,.0f} SPS  ETA {self.plain.eta(frames, self.total)}  "
+                f"{info}",
+                force=frames >= self.total,
+            )
+            return
         self.progress.update(
             self.task, completed=record["frames"], sps=record.get("sps", 0.0), info=info
         )
@@ -107,6 +152,7 @@ class CurriculumView:
 
     def __init__(self, console: Console):
         self.console = console
+        self.plain = None if console.is_terminal else PlainLines(console)
         self.progress = Progress(
             TextColumn("[bold cyan]{task.fields[skill]}"),
             BarColumn(),
@@ -122,22 +168,43 @@ class CurriculumView:
         self.skill = None
 
     def __enter__(self) -> CurriculumView:
-        self.progress.__enter__()
+        if self.plain is None:
+            self.progress.__enter__()
         return self
 
     def __exit__(self, *exc) -> None:
-        self.progress.__exit__(*exc)
+        if self.plain is None:
+            self.progress.__exit__(*exc)
 
     def update(self, record: dict) -> None:
+        if self.plain is not None:
+            new_skill = record["skill"] != self.skill
+            if new_skill:
+                self.skill = record["skill"]
+                self.console.print("plan: " + " → ".join(record["plan"]), highlight=False)
+            budget = record["skill_budget"]
+            self.plain.line(
+                f"{self.skill}: {record['skill_frames']:,}/{budget:,} skill frames  "
+                f"success {record['success_rate']:.1%}  "
+                f"on-target {record['target_frame_fraction']:.0%}  {record['sps']:,.0f} SPS  "
+                f"total {record['frames']:,}",
+                force=new_skill,
+            )
+            return
         if record["skill"] != self.skill:
             if self.task is not None:
                 self.progress.stop_task(self.task)
             self.skill = record["skill"]
             self.console.print("plan: " + " → ".join(record["plan"]), highlight=False)
             self.task = self.progress.add_task(
-                self.skill, total=record["skill_budget"], skill=self.skill, success=0.0,
-                target=0.0, sps=0.0, frames=0,
-            )  # fmt: skip
+                self.skill,
+                total=record["skill_budget"],
+                skill=self.skill,
+                success=0.0,
+                target=0.0,
+                sps=0.0,
+                frames=0,
+            )
         self.progress.update(
             self.task,
             completed=record["skill_frames"],

@@ -213,9 +213,13 @@ def _llm_proposal(
         _fail(str(error))
     try:
         result = propose_kb(
-            client, env, text, max_repairs=max_repairs, progress=lambda m: typer.echo(m, err=True),
+            client,
+            env,
+            text,
+            max_repairs=max_repairs,
+            progress=lambda m: typer.echo(m, err=True),
             tutorial_ref=str(tutorial) if tutorial else None,
-        )  # fmt: skip
+        )
     except ProposalError as error:
         if error.report is not None:
             _write_atomic(side["report"], json.dumps(error.report.to_dict(), indent=2) + "\n")
@@ -233,8 +237,14 @@ def _bundled_proposal(env: str, tutorial: Path | None) -> tuple[KnowledgeBase, d
         typer.echo("note: --tutorial is not used with --llm none", err=True)
     kb = _bundled_copy(env)
     typer.echo(f"--llm none: copying the bundled hand-written {env} KB (no LLM call)")
-    report = {"env": env, "model": "none", "source": f"bundled:{env}",
-              "kept": [s.skill_name for s in kb.skills], "discarded": [], "usage": {}}  # fmt: skip
+    report = {
+        "env": env,
+        "model": "none",
+        "source": f"bundled:{env}",
+        "kept": [s.skill_name for s in kb.skills],
+        "discarded": [],
+        "usage": {},
+    }
     return kb, report
 
 
@@ -277,9 +287,13 @@ def propose_command(
         kb, report = _bundled_proposal(env, tutorial)
     else:
         options = dict(
-            spec=llm, base_url=llm_base_url, cache_path=llm_cache or side["cache"],
-            log_path=side["log"], offline=llm_offline, budget_usd=llm_budget_usd,
-        )  # fmt: skip
+            spec=llm,
+            base_url=llm_base_url,
+            cache_path=llm_cache or side["cache"],
+            log_path=side["log"],
+            offline=llm_offline,
+            budget_usd=llm_budget_usd,
+        )
         kb, report = _llm_proposal(env, tutorial, side, options, max_repairs)
     _write_atomic(side["report"], json.dumps(report, indent=2) + "\n")
     _write_atomic(out, kb_to_json(kb))

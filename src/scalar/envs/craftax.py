@@ -38,12 +38,14 @@ class EnvConfig:
     """L1 radius of the nearest-instance search around the player."""
     k_nearest: int = 2
     """How many nearest instances per block/mob type enter the observation."""
+    reset_ratio: int = 16
+    """Optimistic resets: one fresh world per this many envs per step (batch wrapper)."""
 
     def __post_init__(self) -> None:
         if self.name not in ENV_NAMES:
             raise ValueError(f"unknown env {self.name!r}; choose one of {', '.join(ENV_NAMES)}")
-        if self.radius < 1 or self.k_nearest < 1:
-            raise ValueError("radius and k_nearest must be >= 1")
+        if self.radius < 1 or self.k_nearest < 1 or self.reset_ratio < 1:
+            raise ValueError("radius, k_nearest and reset_ratio must be >= 1")
 
 
 class Observed(NamedTuple):

@@ -105,12 +105,14 @@ class Stepped(NamedTuple):
 class VecEnv:
     """N envs stepped together. Hashable (static for jit)."""
 
-    def __init__(self, env: CraftaxEnv, num_envs: int, reset_ratio: int = 16):
+    def __init__(self, env: CraftaxEnv, num_envs: int, reset_ratio: int | None = None):
+        """``reset_ratio`` None: the env config's (``EnvConfig.reset_ratio``)."""
         if num_envs < 1:
             raise ValueError("num_envs must be >= 1")
         self.env = env
         self.num_envs = num_envs
-        self.num_resets = max(1, num_envs // reset_ratio)
+        ratio = reset_ratio or env.config.reset_ratio
+        self.num_resets = max(1, num_envs // ratio)
 
     @property
     def obs_dim(self) -> int:
@@ -190,6 +192,12 @@ class VecEnv:
 
 
 __all__ = [
-    "VecEnv", "VecEnvState", "StepInfo", "Stepped", "Observed", "merge_resets", "replace_rows",
+    "VecEnv",
+    "VecEnvState",
+    "StepInfo",
+    "Stepped",
+    "Observed",
+    "merge_resets",
+    "replace_rows",
     "reset_slots",
-]  # fmt: skip
+]

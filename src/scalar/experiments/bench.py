@@ -8,7 +8,8 @@ Variants (all at the same number of envs):
   raw         vmapped Craftax ``step_env``, no resets
   raw_reset   raw plus optimistic resets (the Craftax_Baselines way of driving it)
   wrapped     our VecEnv: optimistic resets + symbolic z + nearest-instance offsets
-  ppo         one full PPO-FC update (rollout + GAE + epochs), frames per second
+  ALGO        one full update of each registered baseline asked for (rollout + GAE +
+              epochs), frames per second; ``ppo-fc`` by default
 """
 
 from __future__ import annotations
@@ -24,7 +25,17 @@ import jax.numpy as jnp
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.envs.vec import VecEnv, merge_resets
 from scalar.rl.config import PPOConfig
-from scalar.rl.learner import PPOLearner
+
+ENV_VARIANTS = ("raw", "raw_reset", "wrapped")
+
+
+def baseline_learner(name: str, env: CraftaxEnv, num_envs: int, steps: int, hidden: int):
+    """A registered baseline at the bench's sizes (paper preset otherwise)."""
+    from scalar.algos import get_algorithm
+
+    algorithm = get_algorithm(name)
+    config = algorithm.preset("paper", num_envs=num_envs, num_steps=steps, hidden=hidden)
+    return algorithm.make_learner(env, config, 10**12)
 
 
 @dataclass
@@ -42,9 +53,10 @@ class BenchResult:
         if "wrapped" in s:
             out["wrapped/raw_reset"] = s["wrapped"] / s["raw_reset"]
             out["wrapped/raw"] = s["wrapped"] / s["raw"]
-        if "ppo" in s:
-            out["ppo/raw_reset"] = s["ppo"] / s["raw_reset"]
-            out["ppo/raw"] = s["ppo"] / s["raw"]
+        for name in s:
+            if name not in ENV_VARIANTS:
+                out[f"{name}/raw_reset"] = s[name] / s["raw_reset"]
+                out[f"{name}/raw"] = s[name] / s["raw"]
         return out
 
     def to_dict(self) -> dict:
@@ -100,7 +112,7 @@ def run_bench(
     hidden: int = 512,
     steps: int = 32,
     rounds: int = 5,
-    include_ppo: bool = True,
+    algos: tuple[str, ...] = ("ppo-fc",),
     log: Callable[[str], None] = lambda _: None,
 ) -> BenchResult:
     """Measure the four variants at one env count; see the module docstring."""
@@ -123,18 +135,16 @@ def run_bench(
 
         timed[kind] = call
 
-    if include_ppo:
-        ppo_cfg = PPOConfig(num_envs=num_envs, num_steps=steps, hidden=hidden)
-        learner = PPOLearner(env, ppo_cfg, total_frames=10**12)
-        lstate = learner.init(key)
+    for name in algos:
+        learner = baseline_learner(name, env, num_envs, steps, hidden)
+        lstate = {"state": learner.init(key)}
 
-        def call_ppo():
-            nonlocal lstate
-            lstate, metrics = learner.update(lstate)
+        def call_learner(learner=learner, lstate=lstate):
+            lstate["state"], metrics = learner.update(lstate["state"])
             jax.block_until_ready(metrics)
             return learner.derived.frames_per_update
 
-        timed["ppo"] = call_ppo
+        timed[name] = call_learner
 
     for kind, fn in timed.items():
         t0 = time.perf_counter()
@@ -186,15 +196,15 @@ def run_scalar_bench(
     skills), so the routing sees exactly k experts per batch. Each k gets a learner
     whose routing bound is k, as a run whose goal plan has k distinct skills would.
     """
-    from scalar.rl.chain import PlanArrays
-    from scalar.rl.scalar_learner import ScalarConfig, ScalarLearner
+    from scalar.algos.scalar.chain import PlanArrays
+    from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
 
     env = CraftaxEnv(EnvConfig(name=env_name))
     ppo_cfg = PPOConfig(num_envs=num_envs, num_steps=steps, hidden=hidden)
     max_plan = max(skill_counts)
     scalar_cfg = ScalarConfig(max_skills=max(32, max_plan), max_plan=max_plan)
     key = jax.random.PRNGKey(0)
-    ppo = PPOLearner(env, ppo_cfg, total_frames=10**12)
+    ppo = baseline_learner("ppo-fc", env, num_envs, steps, hidden)
     table = _never_done_table(env.registry, max_plan, scalar_cfg.max_skills)
     states: dict = {"ppo": ppo.init(key)}
     learners: dict = {"ppo": ppo}

@@ -16,10 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
-from scalar.rl.networks import NetworkConfig, build_network
-
-PolicyFn = Callable[[jax.Array, jnp.ndarray], jnp.ndarray]
-"""(key, obs (N, obs_dim)) -> actions (N,)."""
+from scalar.rl.algorithm import Policy, stateless
 
 
 @dataclass
@@ -44,29 +41,18 @@ def rate_with_se(successes: float, n: int) -> dict[str, float]:
     return {"rate": p, "se": math.sqrt(p * (1 - p) / n) if n else 0.0}
 
 
-def network_policy(network_config: NetworkConfig, params) -> PolicyFn:
-    """Sample actions from a saved actor-critic's policy."""
-    network = build_network(network_config)
-
-    def act(key, obs):
-        logits, _ = network.apply(params, obs)
-        return jax.random.categorical(key, logits)
-
-    return act
-
-
-def random_policy(num_actions: int) -> PolicyFn:
+def random_policy(num_actions: int) -> Policy:
     def act(key, obs):
         return jax.random.randint(key, (obs.shape[0],), 0, num_actions)
 
-    return act
+    return stateless(act)
 
 
-def _make_chunk(env: CraftaxEnv, policy: PolicyFn, chunk: int):
+def _make_chunk(env: CraftaxEnv, policy: Policy, chunk: int):
     def one(carry, key):
-        obs, states, alive, length, ret, ach = carry
+        (obs, states, alive, length, ret, ach), memory = carry
         act_key, step_key = jax.random.split(key)
-        actions = policy(act_key, obs)
+        actions, memory = policy.act(act_key, obs, memory)
         keys = jax.random.split(step_key, obs.shape[0])
         base, nstates, reward, done = jax.vmap(env.step)(keys, states, actions)
         seen = jax.vmap(env.observe)(base, nstates)
@@ -74,7 +60,7 @@ def _make_chunk(env: CraftaxEnv, policy: PolicyFn, chunk: int):
         ach = jnp.where(live, jax.vmap(env.achievements)(nstates), ach)
         length = length + alive
         ret = ret + alive * reward
-        return (seen.obs, nstates, alive & ~done, length, ret, ach), None
+        return ((seen.obs, nstates, alive & ~done, length, ret, ach), memory), None
 
     @jax.jit
     def run(carry, key):
@@ -103,7 +89,7 @@ def run_chunks(run, carry, key, cap: int, chunk: int, alive_of, progress=None):
 
 def evaluate(
     env_config: EnvConfig,
-    policy: PolicyFn,
+    policy: Policy,
     policy_name: str,
     episodes: int = 256,
     seed: int = 0,
@@ -111,7 +97,11 @@ def evaluate(
     chunk: int = 200,
     progress: Callable[[int, int, int], None] | None = None,
 ) -> EvalResult:
-    """Run ``episodes`` fresh episodes to their end; ``progress(done, total, steps)``."""
+    """Run ``episodes`` fresh episodes to their end; ``progress(done, total, steps)``.
+
+    The policy's carry (a recurrent state) starts from ``policy.init`` and follows each
+    episode; every env plays exactly one episode, so it never needs a reset.
+    """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     env = CraftaxEnv(env_config)
@@ -131,8 +121,9 @@ def evaluate(
         jnp.zeros((episodes, n_ach), bool),
     )
     run = _make_chunk(env, policy, chunk)
-    carry, steps = run_chunks(run, carry, key, cap, chunk, lambda c: c[2], progress)
-    _, _, alive, length, ret, ach = jax.device_get(carry)
+    carry = (carry, policy.init(episodes))
+    carry, steps = run_chunks(run, carry, key, cap, chunk, lambda c: c[0][2], progress)
+    _, _, alive, length, ret, ach = jax.device_get(carry[0])
     length = np.minimum(length, cap)
     counts = ach.sum(0)
     return EvalResult(

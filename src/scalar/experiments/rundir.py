@@ -73,6 +73,15 @@ class RunDir:
         return self._read("config.json")
 
     @property
+    def algo(self) -> str:
+        """The registry name config.json records; RunDirError if there is none."""
+        config = self.config
+        algo = config.get("algo") if isinstance(config, dict) else None
+        if not isinstance(algo, str):
+            raise RunDirError(f"{self.path}: config.json names no algorithm ('algo')")
+        return algo
+
+    @property
     def status(self) -> dict:
         return self._read("status.json")
 
@@ -103,6 +112,28 @@ class RunDir:
         if ckpt is None:
             raise RunDirError(f"{self.path} has no checkpoint")
         return ckpt
+
+    def prune_checkpoints(self, keep: int) -> None:
+        """Delete all but the ``keep`` most recent complete checkpoints."""
+        import shutil
+
+        if not self.checkpoints_dir.is_dir() or keep < 1:
+            return
+        done = sorted(
+            p for p in self.checkpoints_dir.iterdir() if p.is_dir() and not p.name.startswith(".")
+        )
+        for old in done[:-keep]:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def truncate_metrics(self, update: int) -> None:
+        """Drop records past ``update`` (logged after the checkpoint a resume starts from)."""
+        kept = [r for r in self.read_metrics() if int(r.get("update", 0)) <= update]
+        file = self.path / "metrics.jsonl"
+        if not file.is_file():
+            return
+        tmp = file.with_name(f".{file.name}.tmp")
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
+        os.replace(tmp, file)
 
     def append_metrics(self, record: dict) -> None:
         with open(self.path / "metrics.jsonl", "a") as fh:

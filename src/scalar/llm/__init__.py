@@ -27,8 +27,8 @@ from scalar.llm.base import (
 from scalar.llm.budget import DEFAULT_PRICES, Budget, PhaseUsage
 from scalar.llm.cache import ResponseCache, request_key
 from scalar.llm.client import LLMClient
-from scalar.llm.extract import extract_json
 from scalar.llm.fake import ScriptedProvider
+from scalar.llm.json_reply import extract_json
 from scalar.llm.providers import (
     PLACEHOLDER_KEY,
     AnthropicProvider,
@@ -37,6 +37,7 @@ from scalar.llm.providers import (
     make_provider,
     parse_llm_spec,
 )
+from scalar.llm.registry import PROVIDERS, ProviderInfo, missing_key, provider_env_vars
 
 __all__ = [
     "DEFAULT_PRICES",
@@ -50,6 +51,10 @@ __all__ = [
     "OfflineMiss",
     "OpenAIProvider",
     "OutputInvalid",
+    "PROVIDERS",
+    "ProviderInfo",
+    "missing_key",
+    "provider_env_vars",
     "PhaseUsage",
     "Provider",
     "ProviderError",
@@ -66,8 +71,6 @@ __all__ = [
     "parse_llm_spec",
     "request_key",
 ]
-
-_KEY_VARS = {"openai": "OPENAI_API_KEY", "anthropic": "ANTHROPIC_API_KEY"}
 
 
 def make_client(
@@ -92,7 +95,7 @@ def make_client(
     if name == "none" or model is None:
         return None
     api_key = None
-    if offline and not os.environ.get(_KEY_VARS[name]):
+    if offline and not os.environ.get(PROVIDERS[name].key_env):
         api_key = PLACEHOLDER_KEY  # offline: no call is made, so no key is needed
     provider = make_provider(name, model, base_url=base_url, api_key=api_key, timeout_s=timeout_s)
     return LLMClient(

@@ -40,7 +40,7 @@ from scalar.llm.base import (
 )
 from scalar.llm.budget import Budget
 from scalar.llm.cache import ResponseCache, request_key
-from scalar.llm.extract import describe_error, extract_json, want_for_schema
+from scalar.llm.json_reply import describe_error, extract_json, want_for_schema
 from scalar.llm.providers import scrub
 
 __all__ = ["LLMClient", "extract_json", "repair_message"]

@@ -167,17 +167,23 @@ class _Run:
     def extract(self) -> list[ExtractedSkill]:
         """Phase 1; OutputInvalid here is a ProposalError (nothing to build on)."""
         messages = self.prompt(
-            PHASE_EXTRACT, "phase1_extract", env_title=context.env_title(self.registry),
-            state_space=context.state_space_text(self.registry), tutorial=self.tutorial,
+            PHASE_EXTRACT,
+            "phase1_extract",
+            env_title=context.env_title(self.registry),
+            state_space=context.state_space_text(self.registry),
+            tutorial=self.tutorial,
             **context.phase1_env_notes(self.registry),
-        )  # fmt: skip
+        )
         self.progress("phase 1: extracting skills from the tutorial")
         try:
             answer = self.client.structured(
-                messages, ExtractionAnswer, phase=PHASE_EXTRACT,
-                check=_as_check(self._check_extraction), max_repairs=self.max_repairs,
+                messages,
+                ExtractionAnswer,
+                phase=PHASE_EXTRACT,
+                check=_as_check(self._check_extraction),
+                max_repairs=self.max_repairs,
                 max_tokens=EXTRACT_MAX_TOKENS,
-            )  # fmt: skip
+            )
         except OutputInvalid as error:
             raise ProposalError(f"phase 1 (skill extraction) failed: {error}") from error
         self.progress(f"phase 1: {len(answer.skills)} skills")
@@ -210,9 +216,11 @@ class _Run:
             shown["floor_availability"] = draft.floor_availability
         current = json.dumps(shown, indent=2)
         values: dict[str, object] = dict(
-            all_skills=library, current_skill=current, tutorial=self.tutorial,
+            all_skills=library,
+            current_skill=current,
+            tutorial=self.tutorial,
             amount_rules=context.amount_rules(self.registry),
-        )  # fmt: skip
+        )
         if self.env == "craftax":
             floors = self.prompt(
                 PHASE_FLOORS, "phase2_floors_craftax", skill=current, tutorial=self.tutorial
@@ -229,9 +237,13 @@ class _Run:
         check = _as_check(lambda answer: self._merge_requirements(draft, answer, known))
         try:
             answer = self.client.structured(
-                messages, RequirementsAnswer, phase=PHASE_REQUIREMENTS,
-                check=check, max_repairs=self.max_repairs, max_tokens=SKILL_MAX_TOKENS,
-            )  # fmt: skip
+                messages,
+                RequirementsAnswer,
+                phase=PHASE_REQUIREMENTS,
+                check=check,
+                max_repairs=self.max_repairs,
+                max_tokens=SKILL_MAX_TOKENS,
+            )
         except OutputInvalid as error:
             self.drop(draft.skill_name, PHASE_REQUIREMENTS, str(error), error.attempts)
             return None
@@ -252,9 +264,12 @@ class _Run:
                 f"(use keys from the skills' gains: {', '.join(sorted(known))})"
             )
         spec = _draft_spec(draft).model_copy(
-            update={"requirements": answer.requirements, "consumption": answer.consumption,
-                    "ephemeral": answer.ephemeral}
-        )  # fmt: skip
+            update={
+                "requirements": answer.requirements,
+                "consumption": answer.consumption,
+                "ephemeral": answer.ephemeral,
+            }
+        )
         spec = SkillSpec.model_validate(spec.model_dump(mode="json"))
         problems = _problem_text(spec, self.registry, "answer")
         if problems:
@@ -285,13 +300,16 @@ class _Run:
             self.probe = probe_states(self.env)
         probe = self.probe
         messages = self.prompt(
-            PHASE_REWARD, "phase3_reward", env_title=context.env_title(self.registry),
+            PHASE_REWARD,
+            "phase3_reward",
+            env_title=context.env_title(self.registry),
             state_space=context.state_space_text(self.registry),
             distances=context.distance_text(self.registry),
             skill=json.dumps(context.skill_summary(spec), indent=2),
-            max_conditions=MAX_CONJUNCTS, max_coefficient=MAX_DENSE_COEFFICIENT,
+            max_conditions=MAX_CONJUNCTS,
+            max_coefficient=MAX_DENSE_COEFFICIENT,
             health_penalty=DEFAULT_HEALTH_PENALTY,
-        )  # fmt: skip
+        )
 
         def with_reward(answer: RewardAnswer) -> SkillSpec:
             if answer.skill_name is not None and not _same_name(answer.skill_name, spec.skill_name):
@@ -304,9 +322,13 @@ class _Run:
         check = _as_check(lambda answer: check_skill(with_reward(answer), self.registry, probe))
         try:
             answer = self.client.structured(
-                messages, RewardAnswer, phase=PHASE_REWARD, check=check,
-                max_repairs=self.max_repairs, max_tokens=SKILL_MAX_TOKENS,
-            )  # fmt: skip
+                messages,
+                RewardAnswer,
+                phase=PHASE_REWARD,
+                check=check,
+                max_repairs=self.max_repairs,
+                max_tokens=SKILL_MAX_TOKENS,
+            )
         except OutputInvalid as error:
             self.drop(spec.skill_name, PHASE_REWARD, str(error), error.attempts)
             return None
@@ -317,9 +339,13 @@ def _kb(
     env: str, tutorial: str, provenance: str, specs: Sequence[SkillSpec], goals: Sequence[str] = ()
 ) -> KnowledgeBase:
     return KnowledgeBase(
-        schema_version=SCHEMA_VERSION, env=env, tutorial=tutorial, provenance=provenance,
-        goals=tuple(goals), skills=tuple(specs),
-    )  # fmt: skip
+        schema_version=SCHEMA_VERSION,
+        env=env,
+        tutorial=tutorial,
+        provenance=provenance,
+        goals=tuple(goals),
+        skills=tuple(specs),
+    )
 
 
 def reachable_goals(kb: KnowledgeBase, candidates: Sequence[str]) -> tuple[str, ...]:
@@ -381,10 +407,14 @@ def _finish(run: _Run, specs: list[SkillSpec], tutorial_ref: str) -> ProposalRes
     date = datetime.now(UTC).date().isoformat()
     model = _model_name(run.client)
     report = ProposalReport(
-        env=run.env, model=model, date=date, templates=dict(run.templates),
-        kept=tuple(s.skill_name for s in specs), discarded=tuple(run.discarded),
+        env=run.env,
+        model=model,
+        date=date,
+        templates=dict(run.templates),
+        kept=tuple(s.skill_name for s in specs),
+        discarded=tuple(run.discarded),
         usage=dict(getattr(run.client, "usage", {}) or {}),
-    )  # fmt: skip
+    )
     if not specs:
         raise ProposalError("no proposed skill survived the checks and validation", report)
     templates = ", ".join(sorted(set(run.templates.values())))

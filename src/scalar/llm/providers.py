@@ -17,8 +17,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from scalar.llm.base import Completion, Message, ProviderError, Request, TransientError, Usage
+from scalar.llm.registry import PROVIDERS
 
-PROVIDERS = ("openai", "anthropic")
 PLACEHOLDER_KEY = "not-needed"
 """Sent as the key to a local server (vLLM, Ollama, llama.cpp) that wants none."""
 
@@ -126,12 +126,14 @@ def _with_json_instruction(messages: Sequence[Message]) -> list[Message]:
     return [Message("system", _JSON_ONLY), *messages]
 
 
-def _resolve_key(api_key: str | None, env_var: str, base_url: str | None) -> str:
-    key = api_key or os.environ.get(env_var)
+def _resolve_key(api_key: str | None, provider: str, base_url: str | None) -> str:
+    key = api_key or os.environ.get(PROVIDERS[provider].key_env)
     if key:
         return key
     if base_url is None:
-        raise ValueError(f"{env_var} is not set (or pass --llm-base-url for a local server)")
+        raise ValueError(
+            f"{PROVIDERS[provider].key_env} is not set (or pass --llm-base-url for a local server)"
+        )
     return PLACEHOLDER_KEY
 
 
@@ -154,8 +156,8 @@ class OpenAIProvider:
         import openai
 
         self.model = model
-        self.base_url = base_url or os.environ.get("OPENAI_BASE_URL") or None
-        key = _resolve_key(api_key, "OPENAI_API_KEY", self.base_url)
+        self.base_url = base_url or os.environ.get(PROVIDERS["openai"].base_url_env) or None
+        key = _resolve_key(api_key, "openai", self.base_url)
         self._secrets = () if key == PLACEHOLDER_KEY else (key,)
         self._sdk = openai
         options: dict[str, Any] = {"api_key": key, "timeout": timeout_s, "max_retries": 0}
@@ -254,8 +256,8 @@ class AnthropicProvider:
         import anthropic
 
         self.model = model
-        self.base_url = base_url or os.environ.get("ANTHROPIC_BASE_URL") or None
-        key = _resolve_key(api_key, "ANTHROPIC_API_KEY", self.base_url)
+        self.base_url = base_url or os.environ.get(PROVIDERS["anthropic"].base_url_env) or None
+        key = _resolve_key(api_key, "anthropic", self.base_url)
         self._secrets = () if key == PLACEHOLDER_KEY else (key,)
         self._sdk = anthropic
         self.send_temperature = send_temperature
@@ -325,8 +327,7 @@ def make_provider(
     timeout_s: float = 60.0,
 ) -> OpenAIProvider | AnthropicProvider:
     """Build the provider named in an ``--llm`` spec."""
-    if name == "openai":
-        return OpenAIProvider(model, base_url=base_url, api_key=api_key, timeout_s=timeout_s)
-    if name == "anthropic":
-        return AnthropicProvider(model, api_key=api_key, base_url=base_url, timeout_s=timeout_s)
-    raise ValueError(f"unknown LLM provider {name!r}: expected one of {', '.join(PROVIDERS)}")
+    if name not in PROVIDERS:
+        raise ValueError(f"unknown LLM provider {name!r}: expected one of {', '.join(PROVIDERS)}")
+    provider_class = PROVIDERS[name].load()
+    return provider_class(model, base_url=base_url, api_key=api_key, timeout_s=timeout_s)

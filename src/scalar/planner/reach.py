@@ -49,9 +49,11 @@ class Reachability:
         able = [
             (self.skill_layer[s.skill_name], i, s)
             for i, s in enumerate(self.skills)
-            if s.skill_name in self.skill_layer and key in s.gain
-            and (best := max_gain(s.gain[key].expression, cap)) is not None and best >= level
-        ]  # fmt: skip
+            if s.skill_name in self.skill_layer
+            and key in s.gain
+            and (best := max_gain(s.gain[key].expression, cap)) is not None
+            and best >= level
+        ]
         return [s for _, _, s in sorted(able, key=lambda t: (t[0], t[1]))]
 
 
@@ -98,18 +100,18 @@ class Blocker:
 
 
 def _unmet(reach: Reachability, spec: SkillSpec) -> list[tuple[str, int]]:
-    return [
-        (k, e.ceil(1)) for k, e in spec.requirements.items() if reach.level(k) < e.ceil(1)
-    ]  # fmt: skip
+    return [(k, e.ceil(1)) for k, e in spec.requirements.items() if reach.level(k) < e.ceil(1)]
 
 
 def _able(reach: Reachability, key: str, level: int) -> list[SkillSpec]:
     cap = cap_of(reach.registry, key)
     return [
-        s for s in reach.skills
-        if key in s.gain and (best := max_gain(s.gain[key].expression, cap)) is not None
+        s
+        for s in reach.skills
+        if key in s.gain
+        and (best := max_gain(s.gain[key].expression, cap)) is not None
         and best >= level
-    ]  # fmt: skip
+    ]
 
 
 def explain(reach: Reachability, key: str, level: int) -> Blocker:

@@ -1,9 +1,16 @@
-"""Policy checkpoints that rebuild themselves: orbax params + a versioned meta.json.
+"""The one checkpoint writer: orbax items plus a versioned meta.json, written atomically.
 
-A checkpoint directory holds ``params/`` (orbax) and ``meta.json`` with the
-format version, the network config and the env config, so ``load_policy`` needs
-nothing but the directory. Writes go to a temporary sibling that is renamed into
-place only when complete, so a crash never leaves a half checkpoint that looks whole.
+Every checkpoint (a baseline's learner state, SCALAR's skill library) is a directory::
+
+    meta.json     format version, the algorithm, its network and env config, anything else
+    <item>/       one orbax pytree per item (``state``, ``params``)
+
+A checkpoint rebuilds itself from the directory alone: ``load_policy`` reads the
+algorithm from meta.json and asks the registry to turn the saved parameters into a
+policy. Writes go to a uniquely named temporary sibling (fsynced) that is renamed into
+place only when complete. Replacing an existing checkpoint moves the old one aside
+first and deletes it only after the new one is in place; a reader that finds only
+the moved-aside copy (a crash between the two renames) uses it.
 """
 
 from __future__ import annotations
@@ -11,16 +18,14 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from dataclasses import asdict
+import uuid
 from pathlib import Path
 from typing import Any
 
 import jax
 
-from scalar.envs.craftax import EnvConfig
-from scalar.rl.networks import NetworkConfig
-
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+META = "meta.json"
 
 
 class CheckpointError(RuntimeError):
@@ -33,43 +38,74 @@ def _checkpointer():
     return ocp.StandardCheckpointer()
 
 
-def save_policy(
-    path: str | Path,
-    params: Any,
-    network: NetworkConfig,
-    env: EnvConfig,
-    extra: dict | None = None,
-) -> Path:
-    """Write params and metadata to ``path`` atomically; returns the final path."""
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _aside(path: Path) -> list[Path]:
+    return sorted(path.parent.glob(f".old-{path.name}-*"))
+
+
+def write_checkpoint(path: str | Path, items: dict[str, Any], meta: dict) -> Path:
+    """Write ``items`` (name -> pytree of arrays) and ``meta`` to ``path`` atomically."""
     path = Path(path).absolute()
-    tmp = path.with_name(f".tmp-{path.name}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    ckpt = _checkpointer()
-    ckpt.save(tmp / "params", jax.device_get(params))
-    ckpt.wait_until_finished()
-    meta = {
-        "format_version": FORMAT_VERSION,
-        "network": network.to_dict(),
-        "env": asdict(env),
-        **(extra or {}),
-    }
-    (tmp / "meta.json").write_text(json.dumps(meta, indent=2))
-    if path.exists():
-        shutil.rmtree(path)
-    os.replace(tmp, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{path.name}-{uuid.uuid4().hex[:8]}")
+    tmp.mkdir()
+    try:
+        ckpt = _checkpointer()
+        for name, tree in items.items():
+            ckpt.save(tmp / name, jax.device_get(tree))
+        ckpt.wait_until_finished()
+        with open(tmp / META, "w") as fh:
+            json.dump({"format_version": FORMAT_VERSION, **meta}, fh, indent=2)
+            fh.flush()
+            os.fsync(fh.fileno())
+        _fsync_dir(tmp)
+        if path.exists():
+            old = path.with_name(f".old-{path.name}-{uuid.uuid4().hex[:8]}")
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+        for stale in _aside(path):  # left by an earlier crash between the renames
+            shutil.rmtree(stale, ignore_errors=True)
+        _fsync_dir(path.parent)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def resolve(path: str | Path) -> Path:
+    """``path``, or the copy moved aside by a write that crashed before finishing."""
+    path = Path(path).absolute()
+    if not path.exists():
+        aside = _aside(path)
+        if aside:
+            return aside[-1]
     return path
 
 
 def read_meta(path: str | Path) -> dict:
-    path = Path(path)
-    meta_file = path / "meta.json"
-    if not meta_file.is_file() or not (path / "params").is_dir():
-        raise CheckpointError(f"{path} is not a complete checkpoint (meta.json or params/ missing)")
+    """meta.json of a checkpoint, checked for completeness and format."""
+    path = resolve(path)
+    meta_file = path / META
+    if not meta_file.is_file():
+        raise CheckpointError(f"{path} is not a complete checkpoint ({META} missing)")
     try:
         meta = json.loads(meta_file.read_text())
-    except json.JSONDecodeError as err:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise CheckpointError(f"{meta_file} is not valid JSON: {err}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{meta_file}: expected a JSON object")
     if meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(
             f"{path}: checkpoint format {meta.get('format_version')!r} is not supported "
@@ -78,15 +114,52 @@ def read_meta(path: str | Path) -> dict:
     return meta
 
 
-def load_policy(path: str | Path) -> tuple[NetworkConfig, EnvConfig, Any, dict]:
-    """(network config, env config, params, meta) from a checkpoint directory."""
-    meta = read_meta(path)
-    network = NetworkConfig.from_dict(meta["network"])
-    env = EnvConfig(**meta["env"])
+def read_item(path: str | Path, name: str) -> Any:
+    """The pytree saved as ``name`` (nested dicts of arrays)."""
+    item = resolve(path) / name
+    if not item.is_dir():
+        raise CheckpointError(f"{resolve(path)} is not a complete checkpoint ({name}/ missing)")
     try:
-        params = _checkpointer().restore(Path(path).absolute() / "params")
+        return _checkpointer().restore(item)
     except Exception as err:  # orbax raises many types; report one clear line
-        raise CheckpointError(
-            f"{path}: could not read params ({type(err).__name__}: {err})"
-        ) from None
-    return network, env, params, meta
+        raise CheckpointError(f"{item}: could not read ({type(err).__name__}: {err})") from None
+
+
+def state_dict(tree: Any) -> Any:
+    """A learner state as nested dicts (what orbax stores), via flax serialization."""
+    from flax import serialization
+
+    return serialization.to_state_dict(tree)
+
+
+def restore_into(template: Any, saved: Any, where: str) -> Any:
+    """``saved`` (a state dict) poured into ``template``'s structure; checks every shape."""
+    from flax import serialization
+
+    try:
+        restored = serialization.from_state_dict(template, saved)
+    except (KeyError, ValueError, TypeError) as err:
+        raise CheckpointError(f"{where}: saved state does not match this learner ({err})") from None
+    for a, b in zip(jax.tree.leaves(template), jax.tree.leaves(restored)):
+        if getattr(a, "shape", None) != getattr(b, "shape", None):
+            raise CheckpointError(f"{where}: saved shapes {b.shape} differ from {a.shape}")
+    return restored
+
+
+def load_policy(path: str | Path):
+    """(Policy, env config, meta) from a checkpoint directory, through the registry."""
+    from scalar.algos import get_algorithm
+    from scalar.envs.craftax import EnvConfig
+    from scalar.rl.algorithm import UnknownAlgorithmError, config_from_dict
+
+    meta = read_meta(path)
+    try:
+        algorithm = get_algorithm(meta.get("algo", "?"))
+        if algorithm.make_policy is None or algorithm.network_type is None:
+            raise CheckpointError(f"{path}: {algorithm.name} checkpoints hold no policy")
+        network = config_from_dict(algorithm.network_type, meta.get("network"))
+        env = config_from_dict(EnvConfig, meta.get("env"))
+    except (UnknownAlgorithmError, ValueError) as err:
+        raise CheckpointError(f"{path}: {err}") from None
+    params = read_item(path, "state")["params"]
+    return algorithm.make_policy(network, params), env, meta

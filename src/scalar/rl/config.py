@@ -1,8 +1,8 @@
-"""PPO configuration: a frozen dataclass, named presets, and derived sizes."""
+"""PPO configuration: a frozen dataclass, the paper's and a laptop's values, and derived sizes."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 
 @dataclass(frozen=True)
@@ -37,25 +37,15 @@ class PPOConfig:
     """Hidden width of the actor and critic towers."""
     depth: int = 3
     """Hidden layers per tower."""
-    reset_ratio: int = 16
-    """Optimistic resets: one fresh world per this many envs per step."""
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-PRESETS: dict[str, PPOConfig] = {
-    "paper": PPOConfig(),
-    # Sized for a 2-core laptop CPU: narrower towers and fewer envs, same algorithm.
-    "cpu": PPOConfig(num_envs=256, num_steps=64, num_minibatches=4, hidden=256, lr=3e-4),
-}
-
-
-def preset(name: str, **overrides) -> PPOConfig:
-    """A named preset with optional field overrides (None values are ignored)."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
-    return replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
+PPO_PAPER = PPOConfig()
+"""The paper's PPO values (Table 3, shared by PPO-FC, -RND, -RNN and SCALAR)."""
+PPO_CPU = PPOConfig(num_envs=256, num_steps=64, num_minibatches=4, hidden=256, lr=3e-4)
+"""Sized for a 2-core laptop CPU: narrower towers and fewer envs, same algorithm."""
 
 
 @dataclass(frozen=True)

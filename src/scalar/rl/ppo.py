@@ -74,22 +74,15 @@ def ppo_loss(
     clip_eps: float,
     vf_coef: float,
     ent_coef: float,
-    weights: jnp.ndarray | None = None,
 ) -> tuple[jnp.ndarray, LossInfo]:
     """Clipped PPO objective with a clipped value loss and an entropy bonus.
 
-    Advantages are normalised over the (weighted) minibatch. ``weights`` (B,)
-    lets callers mask samples out; None means all ones.
+    Advantages are normalised over the minibatch. ``values`` and the batch's value
+    fields may carry a trailing axis of several value streams (RND's extrinsic and
+    intrinsic); their clipped losses are summed.
     """
-    w = jnp.ones_like(batch.advantages) if weights is None else weights
-    count = jnp.maximum(w.sum(), 1.0)
-
-    def mean(x):
-        return (x * w).sum() / count
-
-    adv_mean = mean(batch.advantages)
-    adv_std = jnp.sqrt(mean((batch.advantages - adv_mean) ** 2))
-    adv = (batch.advantages - adv_mean) / (adv_std + 1e-8)
+    mean = jnp.mean
+    adv = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
 
     log_prob = categorical_log_prob(logits, batch.actions)
     log_ratio = log_prob - batch.log_probs
@@ -99,7 +92,9 @@ def ppo_loss(
 
     v_clipped = batch.values + jnp.clip(values - batch.values, -clip_eps, clip_eps)
     v_loss = jnp.maximum((values - batch.targets) ** 2, (v_clipped - batch.targets) ** 2)
-    value_loss = 0.5 * mean(v_loss)
+    if v_loss.ndim > adv.ndim:  # several value streams: their losses add
+        v_loss = v_loss.sum(-1)
+    value_loss = 0.5 * v_loss.mean()
 
     entropy = mean(categorical_entropy(logits))
     total = policy_loss + vf_coef * value_loss - ent_coef * entropy

@@ -266,9 +266,13 @@ def partial_kb(data: Any) -> KnowledgeBase | None:
     goals = data.get("goals")
     goals = tuple(g for g in goals if isinstance(g, str)) if isinstance(goals, list) else ()
     return KnowledgeBase(
-        schema_version=1, env=data["env"], tutorial="?", provenance="?", goals=goals,
+        schema_version=1,
+        env=data["env"],
+        tutorial="?",
+        provenance="?",
+        goals=goals,
         skills=tuple(skills.values()),
-    )  # fmt: skip
+    )
 
 
 def parse_kb(data: Any, source: str = "<kb>") -> KnowledgeBase:

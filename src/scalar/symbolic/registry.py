@@ -53,47 +53,127 @@ class Factor:
 
 
 CLASSIC_INVENTORY = (
-    "wood", "stone", "coal", "iron", "diamond", "sapling",
-    "wood_pickaxe", "stone_pickaxe", "iron_pickaxe",
-    "wood_sword", "stone_sword", "iron_sword",
-)  # fmt: skip
+    "wood",
+    "stone",
+    "coal",
+    "iron",
+    "diamond",
+    "sapling",
+    "wood_pickaxe",
+    "stone_pickaxe",
+    "iron_pickaxe",
+    "wood_sword",
+    "stone_sword",
+    "iron_sword",
+)
 CLASSIC_TOOLS = frozenset(CLASSIC_INVENTORY[6:])
 
 CLASSIC_BLOCKS = (
-    "INVALID", "OUT_OF_BOUNDS", "GRASS", "WATER", "STONE", "TREE", "WOOD", "PATH",
-    "COAL", "IRON", "DIAMOND", "CRAFTING_TABLE", "FURNACE", "SAND", "LAVA",
-    "PLANT", "RIPE_PLANT",
-)  # fmt: skip
+    "INVALID",
+    "OUT_OF_BOUNDS",
+    "GRASS",
+    "WATER",
+    "STONE",
+    "TREE",
+    "WOOD",
+    "PATH",
+    "COAL",
+    "IRON",
+    "DIAMOND",
+    "CRAFTING_TABLE",
+    "FURNACE",
+    "SAND",
+    "LAVA",
+    "PLANT",
+    "RIPE_PLANT",
+)
 CLASSIC_MOBS = ("zombie", "cow", "skeleton", "arrow")
 
 CLASSIC_ACHIEVEMENTS = (
-    "COLLECT_WOOD", "PLACE_TABLE", "EAT_COW", "COLLECT_SAPLING", "COLLECT_DRINK",
-    "MAKE_WOOD_PICKAXE", "MAKE_WOOD_SWORD", "PLACE_PLANT", "DEFEAT_ZOMBIE",
-    "COLLECT_STONE", "PLACE_STONE", "EAT_PLANT", "DEFEAT_SKELETON",
-    "MAKE_STONE_PICKAXE", "MAKE_STONE_SWORD", "WAKE_UP", "PLACE_FURNACE",
-    "COLLECT_COAL", "COLLECT_IRON", "COLLECT_DIAMOND", "MAKE_IRON_PICKAXE",
+    "COLLECT_WOOD",
+    "PLACE_TABLE",
+    "EAT_COW",
+    "COLLECT_SAPLING",
+    "COLLECT_DRINK",
+    "MAKE_WOOD_PICKAXE",
+    "MAKE_WOOD_SWORD",
+    "PLACE_PLANT",
+    "DEFEAT_ZOMBIE",
+    "COLLECT_STONE",
+    "PLACE_STONE",
+    "EAT_PLANT",
+    "DEFEAT_SKELETON",
+    "MAKE_STONE_PICKAXE",
+    "MAKE_STONE_SWORD",
+    "WAKE_UP",
+    "PLACE_FURNACE",
+    "COLLECT_COAL",
+    "COLLECT_IRON",
+    "COLLECT_DIAMOND",
+    "MAKE_IRON_PICKAXE",
     "MAKE_IRON_SWORD",
-)  # fmt: skip
+)
 
 CRAFTAX_INVENTORY = (
-    "wood", "stone", "coal", "iron", "diamond", "sapling",
-    "pickaxe", "sword", "bow", "arrows",
-    "armour_helmet", "armour_chestplate", "armour_leggings", "armour_boots",
-    "torches", "ruby", "sapphire",
-    "potion_red", "potion_green", "potion_blue", "potion_pink", "potion_cyan", "potion_yellow",
+    "wood",
+    "stone",
+    "coal",
+    "iron",
+    "diamond",
+    "sapling",
+    "pickaxe",
+    "sword",
+    "bow",
+    "arrows",
+    "armour_helmet",
+    "armour_chestplate",
+    "armour_leggings",
+    "armour_boots",
+    "torches",
+    "ruby",
+    "sapphire",
+    "potion_red",
+    "potion_green",
+    "potion_blue",
+    "potion_pink",
+    "potion_cyan",
+    "potion_yellow",
     "books",
-)  # fmt: skip
+)
 # pickaxe and sword are tiers (0 none, 1 wood, 2 stone, 3 iron, 4 diamond); armour pieces are
 # tiers (0 none, 1 iron, 2 diamond); the bow is binary.
-CRAFTAX_TIERED = {"pickaxe": 4, "sword": 4, "armour_helmet": 2, "armour_chestplate": 2,
-                  "armour_leggings": 2, "armour_boots": 2, "bow": 1}  # fmt: skip
+CRAFTAX_TIERED = {
+    "pickaxe": 4,
+    "sword": 4,
+    "armour_helmet": 2,
+    "armour_chestplate": 2,
+    "armour_leggings": 2,
+    "armour_boots": 2,
+    "bow": 1,
+}
 
 CRAFTAX_BLOCKS = CLASSIC_BLOCKS + (
-    "WALL", "DARKNESS", "WALL_MOSS", "STALAGMITE", "SAPPHIRE", "RUBY", "CHEST",
-    "FOUNTAIN", "FIRE_GRASS", "ICE_GRASS", "GRAVEL", "FIRE_TREE", "ICE_SHRUB",
-    "ENCHANTMENT_TABLE_FIRE", "ENCHANTMENT_TABLE_ICE", "NECROMANCER", "GRAVE",
-    "GRAVE2", "GRAVE3", "NECROMANCER_VULNERABLE",
-)  # fmt: skip
+    "WALL",
+    "DARKNESS",
+    "WALL_MOSS",
+    "STALAGMITE",
+    "SAPPHIRE",
+    "RUBY",
+    "CHEST",
+    "FOUNTAIN",
+    "FIRE_GRASS",
+    "ICE_GRASS",
+    "GRAVEL",
+    "FIRE_TREE",
+    "ICE_SHRUB",
+    "ENCHANTMENT_TABLE_FIRE",
+    "ENCHANTMENT_TABLE_ICE",
+    "NECROMANCER",
+    "GRAVE",
+    "GRAVE2",
+    "GRAVE3",
+    "NECROMANCER_VULNERABLE",
+)
 CRAFTAX_ITEMS = ("TORCH", "LADDER_DOWN", "LADDER_UP", "LADDER_DOWN_BLOCKED")
 """Item-map types (index 1..4 of craftax's ItemType) tracked like blocks."""
 CRAFTAX_MOBS = ("melee", "passive", "ranged", "mob_projectile")
@@ -178,9 +258,14 @@ def _classic() -> FactorRegistry:
     for block in CLASSIC_BLOCKS:
         b.add(f"closest:{block}", "closest")
     return FactorRegistry(
-        "classic", tuple(b.factors), CLASSIC_BLOCKS, CLASSIC_MOBS, CLASSIC_ACHIEVEMENTS,
-        tuple(range(len(CLASSIC_ACHIEVEMENTS))), CLASSIC_INVENTORY,
-    )  # fmt: skip
+        "classic",
+        tuple(b.factors),
+        CLASSIC_BLOCKS,
+        CLASSIC_MOBS,
+        CLASSIC_ACHIEVEMENTS,
+        tuple(range(len(CLASSIC_ACHIEVEMENTS))),
+        CLASSIC_INVENTORY,
+    )
 
 
 def _craftax(achievements: tuple[tuple[str, int], ...]) -> FactorRegistry:
@@ -201,9 +286,14 @@ def _craftax(achievements: tuple[tuple[str, int], ...]) -> FactorRegistry:
     for block in types:
         b.add(f"closest:{block}", "closest")
     return FactorRegistry(
-        "craftax", tuple(b.factors), types, CRAFTAX_MOBS, tuple(a for a, _ in achievements),
-        tuple(i for _, i in achievements), CRAFTAX_INVENTORY,
-    )  # fmt: skip
+        "craftax",
+        tuple(b.factors),
+        types,
+        CRAFTAX_MOBS,
+        tuple(a for a, _ in achievements),
+        tuple(i for _, i in achievements),
+        CRAFTAX_INVENTORY,
+    )
 
 
 def craftax_achievements() -> tuple[tuple[str, int], ...]:

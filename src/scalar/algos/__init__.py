@@ -1,0 +1,38 @@
+"""The algorithm registry: CLI name -> the module whose ``ALGORITHM`` describes it.
+
+Adding an algorithm is one module here plus one line below. Modules are imported on
+first use, so ``scalar --help`` stays fast and an algorithm's dependencies load only
+when it runs.
+"""
+
+from __future__ import annotations
+
+from scalar.rl.algorithm import Algorithm, RegistryEntry, UnknownAlgorithmError, load_algorithm
+
+REGISTRY: dict[str, RegistryEntry] = {
+    "ppo-fc": RegistryEntry("scalar.algos.ppo_fc", "baseline", "PPO, feed-forward towers (D.3.1)"),
+    "scalar": RegistryEntry("scalar.algos.scalar.entry", "skills", "SCALAR (scalar train)"),
+}
+
+
+def canonical(name: str) -> str:
+    """``ppo_fc`` and ``PPO-FC`` both name ``ppo-fc``."""
+    return str(name).strip().lower().replace("_", "-")
+
+
+def entry(name: str) -> RegistryEntry:
+    key = canonical(name)
+    if key not in REGISTRY:
+        raise UnknownAlgorithmError(
+            f"unknown algorithm {name!r}; choose one of {', '.join(REGISTRY)}"
+        )
+    return REGISTRY[key]
+
+
+def get_algorithm(name: str) -> Algorithm:
+    return load_algorithm(entry(name))
+
+
+def names(kind: str | None = None) -> list[str]:
+    """Registered names (of ``kind``), in registry order; imports nothing."""
+    return [n for n, e in REGISTRY.items() if kind is None or e.kind == kind]

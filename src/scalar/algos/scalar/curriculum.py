@@ -1,0 +1,292 @@
+"""The SCALAR curriculum (Algorithms 1 and 2): plan, train the first untrained skill with
+its prerequisites, graduate, save the library, repeat until the goal skill is trained.
+
+Host code: it calls the planner and the jitted ScalarLearner, never the reverse.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+
+import jax
+import numpy as np
+
+from scalar.algos.scalar.chain import PlanArrays
+from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
+from scalar.algos.scalar.library import Library, SkillRecord, load_library, save_library
+from scalar.algos.scalar.moe import init_moe, reset_expert
+from scalar.algos.scalar.review import AnalysisConfig, TrajectoryAnalysis, replace_skill
+from scalar.algos.scalar.run_analyst import LLMSettings, build_analyst
+from scalar.analysis.revision import Analyst
+from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.experiments.rundir import RunDir
+from scalar.experiments.sinks import Sink
+from scalar.planner import plan as make_plan
+from scalar.rl.config import PPOConfig, derive
+from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
+from scalar.skills.compile import compile_skills, skill_index
+
+
+@dataclass(frozen=True)
+class TrainRunConfig:
+    """What ``scalar train`` resolves its flags into (stored in config.json)."""
+
+    env: EnvConfig
+    ppo: PPOConfig
+    scalar: ScalarConfig
+    goal: str
+    kb_path: str | None = None
+    """None: the bundled (hand-written) KB of the env."""
+    frames_per_skill: int = 100_000_000
+    reset_prob: float = 0.9
+    graduate_at: float = 0.3
+    goal_success: float = 0.99
+    """Goal skills train to this success rate (or until their budget is spent)."""
+    min_attempts: int = 32
+    """Episodes on the target needed before a success rate counts."""
+    max_restarts: int = 3
+    """Refinements (restarts) allowed per skill before its spec is kept as is."""
+    seed: int = 0
+    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
+    llm: LLMSettings = field(default_factory=LLMSettings)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["algo"] = "scalar"
+        d["derived"] = asdict(derive(self.ppo, self.frames_per_skill))
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainRunConfig:
+        return cls(
+            env=EnvConfig(**d["env"]),
+            ppo=PPOConfig(**d["ppo"]),
+            scalar=ScalarConfig(**d["scalar"]),
+            analysis=AnalysisConfig(**d.get("analysis", {})),
+            llm=LLMSettings(**d.get("llm", {})),
+            **{
+                k: d[k]
+                for k in (
+                    "goal",
+                    "kb_path",
+                    "frames_per_skill",
+                    "reset_prob",
+                    "graduate_at",
+                    "goal_success",
+                    "min_attempts",
+                    "max_restarts",
+                    "seed",
+                )
+                if k in d
+            },
+        )
+
+
+def load_run_kb(cfg: TrainRunConfig) -> KnowledgeBase:
+    return load_kb(cfg.kb_path) if cfg.kb_path else load_bundled_kb(cfg.env.name)
+
+
+@dataclass
+class SkillProgress:
+    """Running success statistics of the skill in training."""
+
+    window: int = 8
+    successes: list[float] = field(default_factory=list)
+    attempts: list[float] = field(default_factory=list)
+
+    def add(self, metrics: dict) -> None:
+        self.successes = (self.successes + [float(metrics["target_successes"])])[-self.window :]
+        self.attempts = (self.attempts + [float(metrics["target_attempts"])])[-self.window :]
+
+    @property
+    def count(self) -> float:
+        return sum(self.attempts)
+
+    @property
+    def rate(self) -> float:
+        return sum(self.successes) / self.count if self.count else 0.0
+
+
+def routing_bound(scalar: ScalarConfig, kb: KnowledgeBase, goal: str) -> ScalarConfig:
+    """ScalarConfig with max_active = distinct skills of the goal plan (+2 for refinements).
+
+    Every curriculum plan is a prefix of the goal plan, so this bounds the experts in
+    a batch; a tighter bound means less routing padding.
+    """
+    if scalar.max_active is not None:
+        return scalar
+    distinct = len({s.skill for s in make_plan(kb, goal).steps})
+    return replace(scalar, max_active=min(scalar.max_plan, distinct + 2))
+
+
+def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int):
+    """(target step index, plan steps) for the first untrained skill toward ``goal``."""
+    full = make_plan(kb, goal)
+    for i, step in enumerate(full.steps):
+        if step.skill not in trained:
+            prefix = full.steps[: i + 1]
+            if len(prefix) > max_plan:
+                raise ValueError(f"plan to {step.skill!r} has {len(prefix)} steps > max_plan")
+            return i, prefix, i == len(full.steps) - 1
+    return None, full.steps, True
+
+
+@dataclass
+class _SkillRun:
+    """Bookkeeping of the skill in training, across replans of its prerequisites."""
+
+    spent_updates: int = 0
+    analyzed: bool = False
+
+
+def train_scalar(
+    cfg: TrainRunConfig,
+    run: RunDir,
+    sinks: Sequence[Sink] = (),
+    progress: Callable[[dict], None] | None = None,
+    analyst: Analyst | None = None,
+) -> Library:
+    """Run (or resume) the curriculum in ``run``; returns the final library."""
+    env = CraftaxEnv(cfg.env)
+    registry = env.registry
+    analyst = analyst or build_analyst(cfg.llm, cfg.analysis.enabled, registry, run.path)
+    lib_path = run.path / "library"
+    library = load_library(lib_path) if lib_path.exists() else None
+    kb = parse_kb(library.kb) if library else load_run_kb(cfg)
+    learner = ScalarLearner(
+        env, cfg.ppo, routing_bound(cfg.scalar, kb, cfg.goal), cfg.frames_per_skill
+    )
+    if library is None:
+        library = Library(learner.network_config, kb.model_dump(mode="json"))
+    analysis = TrajectoryAnalysis(learner, analyst, registry, cfg.analysis, run, cfg.goal)
+    table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
+    ids = skill_index(kb.skills)
+    key = jax.random.PRNGKey(cfg.seed + len(library.records))
+    first = PlanArrays.build([(0, 1)], cfg.scalar.max_plan)
+    state = learner.init(key, table, first, cfg.reset_prob)
+    if library.params is not None:
+        state = state.replace(params=library.params, opt_state=learner.tx.init(library.params))
+    total_frames = sum(r.frames for r in library.records)
+    restarts: dict[str, int] = {}
+    runs: dict[str, _SkillRun] = {}
+    while True:
+        index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan)
+        if index is None:
+            break
+        target = steps[-1]
+        skill_run = runs.setdefault(target.skill, _SkillRun())
+        plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], cfg.scalar.max_plan)
+        state = learner.set_task(state, table, plan)
+        threshold = cfg.goal_success if is_goal else cfg.graduate_at
+        tracker = SkillProgress()
+        start, frames, target_frames = time.perf_counter(), 0, 0.0
+        outcome = None
+        for _ in range(learner.derived.num_updates - skill_run.spent_updates):
+            state, metrics = learner.update(state)
+            metrics = jax.device_get(metrics)
+            tracker.add(metrics)
+            frames += learner.derived.frames_per_update
+            skill_run.spent_updates += 1
+            target_frames += float(metrics["target_frames"])
+            record = _record(
+                cfg, metrics, target.skill, steps, tracker, frames, total_frames + frames, start
+            )
+            for sink in sinks:
+                sink.write(record)
+            if progress:
+                progress(record)
+            if cfg.analysis.enabled and not skill_run.analyzed and metrics["target_successes"] > 0:
+                skill_run.analyzed = True
+                context = {"success_rate": tracker.rate, "frames": frames}
+                outcome = analysis.on_success(state, kb, steps, library.trained, context)
+                if outcome.changed:
+                    break
+            if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
+                break
+        spent = skill_run.spent_updates >= learner.derived.num_updates
+        if (
+            (outcome is None or not outcome.changed)
+            and cfg.analysis.enabled
+            and spent
+            and tracker.rate < cfg.analysis.failure_below
+        ):
+            context = {"success_rate": tracker.rate, "frames": frames}
+            outcome = analysis.on_failure(state, kb, steps, context)
+        total_frames += frames
+        if outcome is not None and _apply_outcome(outcome, target.skill, restarts, cfg):
+            kb = outcome.kb
+            if outcome.target is not None:
+                runs[target.skill] = _SkillRun()
+                # discard the partly trained policy: fresh expert, same shapes (no recompile)
+                key, sub = jax.random.split(key)
+                fresh = init_moe(sub, learner.network_config)
+                state = state.replace(params=reset_expert(state.params, fresh, ids[target.skill]))
+            library.kb = kb.model_dump(mode="json")
+            table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
+            save_library(lib_path, library)
+            run.set_status("running", frames=total_frames, skills_done=len(library.records))
+            continue
+        library.records.append(
+            SkillRecord(
+                skill=target.skill,
+                skill_id=ids[target.skill],
+                n=target.n,
+                plan=[(s.skill, s.n) for s in steps],
+                frames=frames,
+                wall_time_s=time.perf_counter() - start,
+                success_rate=tracker.rate,
+                graduated=tracker.rate >= threshold,
+                target_frame_fraction=target_frames / max(frames, 1),
+                restarts=restarts.get(target.skill, 0),
+            )
+        )
+        library.params = jax.device_get(state.params)  # a host copy: updates donate state
+        save_library(lib_path, library)
+        run.set_status("running", frames=total_frames, skills_done=len(library.records))
+    run.set_status(
+        "finished",
+        frames=total_frames,
+        skills_done=len(library.records),
+        compilations=learner.trace_count,
+    )
+    return library
+
+
+def _apply_outcome(outcome, skill: str, restarts: dict[str, int], cfg: TrainRunConfig) -> bool:
+    """Fold an analysis outcome into ``outcome.kb``; True when the KB changed.
+
+    A target revision counts against the skill's restart limit; past it, the revision
+    is logged (RUN_DIR/specs) but the spec is kept.
+    """
+    changed = bool(outcome.prerequisites)
+    if outcome.target is not None and restarts.get(skill, 0) < cfg.max_restarts:
+        restarts[skill] = restarts.get(skill, 0) + 1
+        outcome.kb = replace_skill(outcome.kb, outcome.target.spec)
+        changed = True
+    else:
+        outcome.target = None
+    return changed
+
+
+def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
+    n = float(metrics["episodes"])
+    per_step_done = np.asarray(metrics["step_done"])[: len(steps)]
+    per_step_fail = np.asarray(metrics["step_failed"])[: len(steps)]
+    tried = per_step_done + per_step_fail
+    now = time.perf_counter()
+    return {
+        "skill": skill,
+        "plan": [f"{s.skill}({s.n})" for s in steps],
+        "frames": total,
+        "skill_frames": frames,
+        "skill_budget": cfg.frames_per_skill,
+        "sps": frames / max(now - start, 1e-9),
+        "success_rate": tracker.rate,
+        "target_frame_fraction": float(metrics["target_frames"]) / float(metrics["frames"]),
+        "step_success": [float(d / t) if t else None for d, t in zip(per_step_done, tried)],
+        "episodes": int(n),
+        "return_mean": float(metrics["return_sum"]) / n if n else None,
+        "loss": {k: float(v) for k, v in metrics["loss"].items()},
+    }

@@ -1,0 +1,113 @@
+"""Evaluation of a SCALAR run: the whole goal plan from fresh worlds, no frontier restores.
+
+Each env plays one episode (later episodes are ignored). Reported: goal success,
+per-step success (completed among episodes that reached the step), every
+achievement rate with its standard error, and episode length.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from scalar.algos.scalar.chain import ChainEnv, PlanArrays
+from scalar.algos.scalar.library import Library
+from scalar.algos.scalar.moe import apply_moe
+from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.envs.vec import VecEnv
+from scalar.experiments.evaluate import rate_with_se, run_chunks
+from scalar.planner import plan as make_plan
+from scalar.skills import parse_kb
+from scalar.skills.compile import compile_skills, skill_index
+
+
+def evaluate_scalar(
+    library: Library,
+    env_config: EnvConfig,
+    goal: str,
+    max_plan: int,
+    episodes: int = 256,
+    seed: int = 0,
+    max_steps: int | None = None,
+    chunk: int = 200,
+    progress: Callable[[int, int, int], None] | None = None,
+) -> dict:
+    env = CraftaxEnv(env_config)
+    kb = parse_kb(library.kb)
+    steps = make_plan(kb, goal).steps
+    ids = skill_index(kb.skills)
+    table = compile_skills(kb.skills, env.registry, max_skills=library.moe.max_skills)
+    plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], max_plan)
+    chain = ChainEnv(VecEnv(env, episodes), max_plan)
+    params, moe = library.params, library.moe
+    cap = max_steps or env.max_timesteps
+
+    def one(carry, key):
+        state, alive, max_ptr, success, length, ach = carry
+        act_key, step_key = jax.random.split(key)
+        skill = chain.active_skill(state, plan)
+        logits, _ = apply_moe(params, state.vec.obs, skill, moe)
+        actions = jax.random.categorical(act_key, logits)
+        state_next, info = chain.step(step_key, state, actions, table, plan, jnp.float32(0.0))
+        max_ptr = jnp.where(
+            alive, jnp.maximum(max_ptr, jnp.minimum(state.pointer, plan.length)), max_ptr
+        )
+        success = success | (alive & info.success)
+        length = length + alive
+        ach = jnp.where(alive[:, None] & info.done[:, None], info.achievements, ach)
+        alive = alive & ~info.done
+        return (state_next, alive, max_ptr, success, length, ach), None
+
+    @jax.jit
+    def run(carry, key):
+        return jax.lax.scan(one, carry, jax.random.split(key, chunk))[0]
+
+    key = jax.random.PRNGKey(seed)
+    key, reset_key = jax.random.split(key)
+    state = chain.reset(reset_key, table, plan)
+    n_ach = len(env.registry.achievements)
+    carry = (
+        state,
+        jnp.ones(episodes, bool),
+        jnp.zeros(episodes, jnp.int32),
+        jnp.zeros(episodes, bool),
+        jnp.zeros(episodes, jnp.int32),
+        jnp.zeros((episodes, n_ach), bool),
+    )
+    carry, _ = run_chunks(run, carry, key, cap, chunk, lambda c: c[1], progress)
+    state, alive, max_ptr, success, length, ach = jax.device_get(carry)
+    # still-running episodes are counted with what they achieved so far
+    ach = np.where(
+        alive[:, None], jax.device_get(jax.vmap(env.achievements)(state.vec.env_state)), ach
+    )
+    reached = np.maximum(max_ptr, np.where(success, len(steps), 0))
+    per_step = {}
+    for j, s in enumerate(steps):
+        got_there = reached >= j
+        completed = (reached > j) | (success if j == len(steps) - 1 else False)
+        n = int(got_there.sum())
+        per_step[f"{j + 1}. {s.skill}({s.n})"] = {
+            **rate_with_se(float((completed & got_there).sum()), n),
+            "episodes": n,
+        }
+    length = np.minimum(length, cap)
+    return {
+        "policy": "scalar",
+        "env": env_config.name,
+        "goal": goal,
+        "episodes": episodes,
+        "goal_success": rate_with_se(float(success.sum()), episodes),
+        "plan": [f"{s.skill}({s.n})" for s in steps],
+        "step_success": per_step,
+        "length_mean": float(length.mean()),
+        "length_se": float(length.std(ddof=1) / math.sqrt(episodes)) if episodes > 1 else 0.0,
+        "truncated": int(alive.sum()),
+        "achievements": {
+            name.lower(): rate_with_se(float(c), episodes)
+            for name, c in zip(env.registry.achievements, ach.sum(0))
+        },
+    }

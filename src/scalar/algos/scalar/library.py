@@ -1,0 +1,81 @@
+"""The trained skill library of a SCALAR run: specs, expert params and per-skill records.
+
+Saved after every skill under RUN_DIR/library/ by the one checkpoint writer
+(``scalar.rl.checkpoint``: a temporary directory renamed into place), so ``scalar resume`` and ``scalar eval`` need nothing else:
+
+    library/
+      meta.json      format versions, MoE config, KB (specs as trained), skill records
+      params/        orbax checkpoint of the SCALAR-FC parameters
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from scalar.algos.scalar.moe import MoEConfig
+from scalar.rl.checkpoint import CheckpointError, read_item, read_meta, resolve, write_checkpoint
+
+LIBRARY_FORMAT = 1
+
+
+@dataclass
+class SkillRecord:
+    """What training one skill produced."""
+
+    skill: str
+    skill_id: int
+    n: int
+    plan: list[tuple[str, int]]
+    """The prerequisite chain it trained with, target last."""
+    frames: int
+    wall_time_s: float
+    success_rate: float
+    graduated: bool
+    target_frame_fraction: float
+    restarts: int = 0
+
+
+@dataclass
+class Library:
+    moe: MoEConfig
+    kb: dict
+    """The knowledge base as JSON, with any refined specs."""
+    records: list[SkillRecord] = field(default_factory=list)
+    params: Any = None
+
+    @property
+    def trained(self) -> set[str]:
+        return {r.skill for r in self.records}
+
+
+def save_library(path: Path, library: Library) -> None:
+    """Write the library atomically (the one checkpoint writer); params may be None when
+    only the KB changed before any skill trained."""
+    items = {} if library.params is None else {"params": library.params}
+    meta = {
+        "algo": "scalar",
+        "library_format": LIBRARY_FORMAT,
+        "moe": library.moe.to_dict(),
+        "kb": library.kb,
+        "records": [asdict(r) for r in library.records],
+    }
+    write_checkpoint(path, items, meta)
+
+
+def load_library(path: Path) -> Library:
+    """The library saved at ``path``; CheckpointError says what is missing or wrong."""
+    path = Path(path)
+    meta = read_meta(path)
+    if meta.get("library_format") != LIBRARY_FORMAT:
+        raise CheckpointError(f"{path}: library format {meta.get('library_format')!r} unsupported")
+    try:
+        records = [
+            SkillRecord(**{**r, "plan": [tuple(p) for p in r["plan"]]}) for r in meta["records"]
+        ]
+        moe = MoEConfig(**meta["moe"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{path}: unreadable library ({type(err).__name__}: {err})") from None
+    params = read_item(path, "params") if records or (resolve(path) / "params").is_dir() else None
+    return Library(moe, meta["kb"], records, params)

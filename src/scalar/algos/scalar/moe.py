@@ -1,0 +1,325 @@
+"""SCALAR-FC: a shared trunk and one expert per skill, routed by skill id (Appendix D.3).
+
+The network has ``depth`` hidden tanh layers of ``hidden`` units; the first
+``shared_layers`` are shared by every skill, the rest belong to the skill's expert,
+which ends in its own actor and critic heads. Expert weights are stacked along a
+leading ``max_skills`` axis, so adding a skill never changes a shape.
+
+Routing never evaluates every expert. Samples are sorted by skill and laid out in
+tiles of ``tile`` rows, each tile holding samples of a single expert (groups are
+padded to whole tiles). A loop over the experts present slices each one's weights
+once and multiplies its tiles (``grouped_matmul``). The work
+is ``rows + max_active * (tile - 1)`` padded rows whatever the library size, where
+``max_active`` bounds how many distinct skills can appear in one batch (a training
+batch holds one plan: its prerequisites and the target).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MoEConfig:
+    """Everything needed to rebuild a SCALAR-FC network from a checkpoint.
+
+    Built from a ScalarConfig by ``scalar.algos.scalar.learner.moe_config``, and read
+    back from a saved library; no field has a default of its own.
+    """
+
+    obs_dim: int
+    num_actions: int
+    max_skills: int
+    """Experts allocated (K_max); unused experts cost memory, never compute."""
+    hidden: int
+    depth: int
+    """Hidden layers in total (shared + expert); the paper's FC uses 4."""
+    shared_layers: int
+    """Leading hidden layers shared by all skills (0-3, Appendix C.3.3)."""
+    tile: int
+    """Largest rows per routing tile; small batches use smaller tiles (``tile_rows``)."""
+    max_active: int
+    """Most distinct skills in one batch (bounds the routing padding). A batch with more
+    distinct skills than this is routed wrongly, so the learner refuses such plans."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.shared_layers < self.depth:
+            raise ValueError(f"shared_layers must be in [0, {self.depth - 1}]")
+        if not 1 <= self.max_active <= self.max_skills:
+            raise ValueError(f"max_active must be in [1, {self.max_skills}]")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _orthogonal(key, shape, gain):
+    return jax.nn.initializers.orthogonal(gain)(key, shape, jnp.float32)
+
+
+def _stacked(key, experts: int, fan_in: int, fan_out: int, gain: float) -> dict:
+    keys = jax.random.split(key, experts)
+    w = jax.vmap(lambda k: _orthogonal(k, (fan_in, fan_out), gain))(keys)
+    return {"w": w, "b": jnp.zeros((experts, fan_out))}
+
+
+def init_moe(key: jax.Array, cfg: MoEConfig) -> dict:
+    """Parameters: shared layers, then stacked expert layers and heads."""
+    keys = iter(jax.random.split(key, cfg.depth + 2))
+    relu_gain = float(np.sqrt(2))
+    shared, fan_in = [], cfg.obs_dim
+    for _ in range(cfg.shared_layers):
+        shared.append(
+            {
+                "w": _orthogonal(next(keys), (fan_in, cfg.hidden), relu_gain),
+                "b": jnp.zeros(cfg.hidden),
+            }
+        )
+        fan_in = cfg.hidden
+    expert_layers = []
+    for _ in range(cfg.depth - cfg.shared_layers):
+        expert_layers.append(_stacked(next(keys), cfg.max_skills, fan_in, cfg.hidden, relu_gain))
+        fan_in = cfg.hidden
+    return {
+        "shared": shared,
+        "experts": expert_layers,
+        "actor": _stacked(next(keys), cfg.max_skills, cfg.hidden, cfg.num_actions, 0.01),
+        "critic": _stacked(next(keys), cfg.max_skills, cfg.hidden, 1, 1.0),
+    }
+
+
+def _groups(rows: int, cfg: MoEConfig) -> int:
+    return min(cfg.max_active, rows)
+
+
+def tile_rows(rows: int, cfg: MoEConfig) -> int:
+    """Tile size for a batch: the padding (groups * tile) stays near a quarter of the rows.
+
+    A power of two between 8 and ``cfg.tile``; static, since ``rows`` is a shape.
+    """
+    target = max(rows // (PADDING_SHARE * _groups(rows, cfg)), 1)
+    tile = 8
+    while tile * 2 <= min(target, cfg.tile):
+        tile *= 2
+    return min(tile, cfg.tile)
+
+
+def padded_rows(rows: int, cfg: MoEConfig) -> int:
+    """Static size of the tiled layout for a batch of ``rows`` samples."""
+    tile = tile_rows(rows, cfg)
+    need = rows + _groups(rows, cfg) * (tile - 1)
+    return -(-need // tile) * tile
+
+
+def route(skill: jnp.ndarray, cfg: MoEConfig) -> jnp.ndarray:
+    """Tiled layout for a batch: the row (B,) of each sample in the padded tiles.
+
+    Group e occupies ceil(count_e / tile) whole tiles, groups in expert order (the
+    tiles ``groups_of`` gives each expert).
+    """
+    rows = skill.shape[0]
+    tile = tile_rows(rows, cfg)
+    counts = jnp.bincount(skill, length=cfg.max_skills)  # (E,)
+    tiles_per = -(-counts // tile)
+    tile_end = jnp.cumsum(tiles_per)  # (E,) exclusive end, in tiles
+    group_start = (tile_end - tiles_per) * tile  # first padded row of each group
+    first_sorted = jnp.cumsum(counts) - counts  # first sorted index of each group
+    order = jnp.argsort(skill, stable=True)
+    sorted_skill = skill[order]
+    rank = jnp.arange(rows) - first_sorted[sorted_skill]
+    return jnp.zeros((rows,), jnp.int32).at[order].set(group_start[sorted_skill] + rank)
+
+
+PADDING_SHARE = 4
+"""Tiles are sized so that the worst-case padding is about 1/PADDING_SHARE of the rows."""
+
+
+CHUNK_TILES = 4
+"""Tiles of one expert multiplied together when the group has that many: fewer, larger
+matmuls (a loop of tile matmuls is about 1.45x one matmul of all rows on CPU)."""
+
+
+def _each_chunk(first, count, body, carry):
+    """``body(tile, width, carry)`` over a group's tiles: chunks of CHUNK_TILES, then
+    single tiles (``width`` is static)."""
+    chunks = count // CHUNK_TILES
+    carry = jax.lax.fori_loop(
+        0, chunks, lambda j, c: body(first + j * CHUNK_TILES, CHUNK_TILES, c), carry
+    )
+    rest = first + chunks * CHUNK_TILES
+    return jax.lax.fori_loop(
+        0, count - chunks * CHUNK_TILES, lambda i, c: body(rest + i, 1, c), carry
+    )
+
+
+def _rows(tiles, t, width):
+    """Tiles t .. t+width-1 as one (width * tile, features) block."""
+    block = jax.lax.dynamic_slice_in_dim(tiles, t, width, axis=0)
+    return block.reshape(-1, tiles.shape[-1])
+
+
+def _put(tiles, rows, t, width):
+    return jax.lax.dynamic_update_slice_in_dim(tiles, rows.reshape(width, -1, rows.shape[-1]), t, 0)
+
+
+@jax.custom_vjp
+def grouped_matmul(x_tiles, w, b, groups):
+    """(num_tiles, tile, in) -> (num_tiles, tile, out): each group's tiles @ its expert.
+
+    ``groups`` = (expert (G,), first tile (G,), tile count (G,)) of the experts present.
+    One loop over groups slices each expert's weights once; an inner loop multiplies
+    the group's tiles, CHUNK_TILES at a time, in place. Tiles of no group stay zero
+    (they hold only padding). On CPU a per-tile weight slice costs as much as the matmul.
+    """
+    expert, first, count = groups
+    out = jnp.zeros(x_tiles.shape[:2] + w.shape[-1:], x_tiles.dtype)
+
+    def group(g, y):
+        w_e, b_e = w[expert[g]], b[expert[g]]
+
+        def block(t, width, y):
+            return _put(y, _rows(x_tiles, t, width) @ w_e + b_e, t, width)
+
+        return _each_chunk(first[g], count[g], block, y)
+
+    return jax.lax.fori_loop(0, expert.shape[0], group, out)
+
+
+def _grouped_fwd(x_tiles, w, b, groups):
+    return grouped_matmul(x_tiles, w, b, groups), (x_tiles, w, b, groups)
+
+
+def _grouped_bwd(res, g_tiles):
+    x_tiles, w, b, (expert, first, count) = res
+    init = (jnp.zeros_like(x_tiles), jnp.zeros_like(w), jnp.zeros_like(b))
+
+    def group(g, carry):
+        dx, dw, db = carry
+        e = expert[g]
+        w_t = w[e].T  # once per expert, not per tile
+
+        def block(t, width, inner):
+            dx, dw_e, db_e = inner
+            x, gy = _rows(x_tiles, t, width), _rows(g_tiles, t, width)
+            dx = _put(dx, gy @ w_t, t, width)
+            return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
+
+        zero = (dx, jnp.zeros_like(w[0]), jnp.zeros_like(b[0]))
+        dx, dw_e, db_e = _each_chunk(first[g], count[g], block, zero)
+        return dx, dw.at[e].add(dw_e), db.at[e].add(db_e)
+
+    dx, dw, db = jax.lax.fori_loop(0, expert.shape[0], group, init)
+    return dx, dw, db, None
+
+
+grouped_matmul.defvjp(_grouped_fwd, _grouped_bwd)
+
+
+def groups_of(skill: jnp.ndarray, cfg: MoEConfig):
+    """(expert, first tile, tile count) of each expert present, up to the routing bound."""
+    rows = skill.shape[0]
+    tile = tile_rows(rows, cfg)
+    counts = jnp.bincount(skill, length=cfg.max_skills)
+    tiles_per = -(-counts // tile)
+    start = jnp.cumsum(tiles_per) - tiles_per
+    present = jnp.nonzero(counts > 0, size=_groups(rows, cfg), fill_value=0)[0]
+    valid = jnp.arange(present.shape[0]) < (counts > 0).sum()
+    return present, start[present], jnp.where(valid, tiles_per[present], 0)
+
+
+def _expert_dense(x_tiles, layer, groups):
+    return grouped_matmul(x_tiles, layer["w"], layer["b"], groups)
+
+
+def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig):
+    """(logits (B, A), value (B,)) with each sample routed to its skill's expert."""
+    x = obs
+    for layer in params["shared"]:
+        x = jnp.tanh(x @ layer["w"] + layer["b"])
+    skill = jnp.clip(skill.astype(jnp.int32), 0, cfg.max_skills - 1)
+    slot = route(skill, cfg)
+    groups = groups_of(skill, cfg)
+    total, tile = padded_rows(skill.shape[0], cfg), tile_rows(skill.shape[0], cfg)
+    tiles = jnp.zeros((total, x.shape[-1]), x.dtype).at[slot].set(x)
+    tiles = tiles.reshape(total // tile, tile, -1)
+    for layer in params["experts"]:
+        tiles = jnp.tanh(_expert_dense(tiles, layer, groups))
+    logits = _expert_dense(tiles, params["actor"], groups).reshape(total, -1)[slot]
+    value = _expert_dense(tiles, params["critic"], groups).reshape(total)[slot]
+    return logits, value
+
+
+def apply_moe_dense(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig):
+    """Reference: evaluate every expert on every sample and pick (tests only; E x cost)."""
+    x = obs
+    for layer in params["shared"]:
+        x = jnp.tanh(x @ layer["w"] + layer["b"])
+    h = jnp.broadcast_to(x, (cfg.max_skills,) + x.shape)
+    for layer in params["experts"]:
+        h = jnp.tanh(jnp.einsum("ebi,eio->ebo", h, layer["w"]) + layer["b"][:, None])
+    logits = jnp.einsum("ebi,eio->ebo", h, params["actor"]["w"]) + params["actor"]["b"][:, None]
+    value = jnp.einsum("ebi,eio->ebo", h, params["critic"]["w"]) + params["critic"]["b"][:, None]
+    idx = jnp.arange(obs.shape[0])
+    return logits[skill, idx], value[skill, idx, 0]
+
+
+# -- the parameter layout: which subtrees are stacked per expert -------------------------
+EXPERT_KEYS = ("experts", "actor", "critic")
+"""Parameter subtrees stacked along a leading expert axis (``shared`` is not)."""
+
+
+def active_experts(plan, cfg: MoEConfig) -> jnp.ndarray:
+    """(max_active,) sorted distinct expert ids of ``plan`` (PlanArrays), padded with
+    max_skills. The padding id is out of range: gathers clip it, scatters drop it."""
+    steps = jnp.arange(plan.skills.shape[0])
+    ids = jnp.where(steps < plan.length, plan.skills, cfg.max_skills)
+    return jnp.unique(ids, size=cfg.max_active, fill_value=cfg.max_skills).astype(jnp.int32)
+
+
+def _is_params(node) -> bool:
+    return isinstance(node, dict) and "experts" in node
+
+
+def take_experts(tree, active: jnp.ndarray):
+    """``tree`` (params, or an optimizer state holding params-shaped moments) with every
+    expert-stacked leaf cut to the rows ``active`` (out-of-range ids clipped)."""
+
+    def take(node):
+        if not _is_params(node):
+            return node
+        return {
+            k: jax.tree.map(lambda x: x[active], v) if k in EXPERT_KEYS else v
+            for k, v in node.items()
+        }
+
+    return jax.tree.map(take, tree, is_leaf=_is_params)
+
+
+def put_experts(full, compact, active: jnp.ndarray):
+    """``compact`` written back into ``full``: rows ``active`` of the expert-stacked
+    leaves (out-of-range ids dropped); everything else is taken from ``compact``."""
+
+    def put(f, c):
+        if not _is_params(f):
+            return c
+        return {
+            k: jax.tree.map(lambda a, b: a.at[active].set(b, mode="drop"), f[k], c[k])
+            if k in EXPERT_KEYS
+            else c[k]
+            for k in f
+        }
+
+    return jax.tree.map(put, full, compact, is_leaf=_is_params)
+
+
+def reset_expert(params: dict, fresh: dict, skill_id: int) -> dict:
+    """``params`` with expert ``skill_id`` (its layers and heads) replaced by ``fresh``'s."""
+    out = dict(params)
+    for name in EXPERT_KEYS:
+        out[name] = jax.tree.map(
+            lambda p, f: p.at[skill_id].set(f[skill_id]), params[name], fresh[name]
+        )
+    return out

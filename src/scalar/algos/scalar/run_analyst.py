@@ -1,0 +1,47 @@
+"""Which analyst a run uses: symbolic with ``--llm none``, an LLM (cross-checked) otherwise."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from scalar.analysis.revision import Analyst, CrossChecked, NoOpAnalyst
+from scalar.analysis.symbolic_analyst import SymbolicAnalyst
+from scalar.symbolic.registry import FactorRegistry
+
+
+@dataclass(frozen=True)
+class LLMSettings:
+    """The ``--llm*`` flags of a run (config.json); API keys are never part of it."""
+
+    spec: str = "none"
+    """``none``, ``openai:MODEL`` or ``anthropic:MODEL``."""
+    base_url: str | None = None
+    offline: bool = False
+    """Replay from the cache only; a miss is an error, never a call."""
+    budget_usd: float | None = None
+    cache: str | None = None
+    """SQLite response cache; None: RUN_DIR/llm_cache.sqlite."""
+
+
+def build_analyst(
+    llm: LLMSettings, enabled: bool, registry: FactorRegistry, run_path: Path
+) -> Analyst:
+    """The analyst of a run; the LLM client logs to RUN_DIR/llm_calls.jsonl."""
+    if not enabled:
+        return NoOpAnalyst()
+    symbolic = SymbolicAnalyst(registry)
+    if llm.spec == "none":
+        return symbolic
+    from scalar.llm import make_client
+    from scalar.llm.llm_analyst import LLMAnalyst
+
+    client = make_client(
+        llm.spec,
+        base_url=llm.base_url,
+        cache_path=Path(llm.cache) if llm.cache else run_path / "llm_cache.sqlite",
+        log_path=run_path / "llm_calls.jsonl",
+        offline=llm.offline,
+        budget_usd=llm.budget_usd,
+    )
+    return CrossChecked(LLMAnalyst(client, registry), symbolic)

@@ -1,0 +1,165 @@
+"""The symbolic analyst: trajectory analysis without an LLM (``--llm none``).
+
+Success evidence: what each successful execution used up is the sum of every
+decrease of an item during it, so an item collected mid-skill and spent counts too
+(the paper's point against reading only endpoints). The smallest amount any success
+used is what the skill needs: consumption is set to it and a consumable requirement
+to at least it, in the shape (per-n or fixed) of the old expression. Durable
+requirements stay unless a success proves them unneeded (:func:`apply_rules`).
+
+Failure evidence: the dominant cause (death and from which intrinsic, timeout,
+never coming near the block the skill gathers) and prerequisites drawn from the
+KB's gains that answer it (a sword against damage, a pickaxe to dig toward a block).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from statistics import median
+
+from scalar.analysis.revision import (
+    Evidence,
+    Revision,
+    apply_rules,
+    expression_like,
+    is_durable,
+    provided_gains,
+    spec_diff,
+)
+from scalar.analysis.trajectory import Execution
+from scalar.skills.expressions import CountExpr
+from scalar.skills.schema import KnowledgeBase, SkillSpec
+from scalar.symbolic.registry import UNSEEN_DISTANCE, FactorRegistry
+
+GATHERED_FROM = {"wood": "TREE", "sapling": "GRASS", "drink": "WATER"}
+"""Items whose block has another name; the rest share it (iron -> IRON)."""
+
+TOOL_ORDER = ("pickaxe", "sword")
+
+
+class SymbolicAnalyst:
+    name = "symbolic"
+
+    def __init__(self, registry: FactorRegistry, min_successes: int = 1):
+        self.registry = registry
+        self.min_successes = min_successes
+
+    def review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence) -> Revision | None:
+        if evidence.kind == "success":
+            return self.success(spec, kb, evidence)
+        return self.failure(spec, kb, evidence)
+
+    # -- success -----------------------------------------------------------------------
+    def success(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence) -> Revision | None:
+        wins = [e for e in evidence.executions if e.success]
+        if len(wins) < self.min_successes:
+            return None
+        n = evidence.n
+        consumables = {
+            f.name
+            for f in self.registry.of_kind("inventory")
+            if not is_durable(self.registry, f.name)
+        }
+        watched = (consumables - set(spec.gain)) | (set(spec.consumption) & consumables)
+        used = {key: min(e.consumed({key}).get(key, 0.0) for e in wins) for key in watched}
+        consumption = {
+            key: expression_like(spec.consumption.get(key) or spec.requirements.get(key), v, n)
+            for key, v in used.items()
+            if v > 0
+        }
+        requirements = dict(spec.requirements)
+        for key in consumables & set(requirements):
+            if key in consumption:
+                requirements[key] = consumption[key]
+        revised, notes = apply_rules(spec, requirements, consumption, evidence, kb, self.registry)
+        if revised == spec:
+            return None
+        reasons = _count_changes(spec, revised) + notes
+        observed = {k: [e.consumed({k}).get(k, 0.0) for e in wins] for k in sorted(used)}
+        return Revision(
+            revised,
+            self.name,
+            tuple(reasons),
+            {"successes": len(wins), "consumed_per_success": observed},
+        )
+
+    # -- failure -----------------------------------------------------------------------
+    def failure(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence) -> Revision | None:
+        fails = [e for e in evidence.executions if not e.success]
+        if not fails:
+            return None
+        cause, share = dominant_cause(fails, self.target_block(spec))
+        wanted = self.remedies(cause, spec, kb)
+        requirements = dict(spec.requirements)
+        for key in wanted:
+            requirements.setdefault(key, CountExpr.constant(1))
+        revised, notes = apply_rules(
+            spec, requirements, spec.consumption, evidence, kb, self.registry
+        )
+        details = {"cause": cause, "share": share, "failures": len(fails), "proposed": wanted}
+        if revised == spec:
+            return None
+        reasons = [f"dominant failure: {cause} in {share:.0%} of {len(fails)} failures"]
+        reasons += [f"added prerequisite {k!r}" for k in wanted] + notes
+        return Revision(revised, self.name, tuple(reasons), details)
+
+    def target_block(self, spec: SkillSpec) -> str | None:
+        """The closest:<BLOCK> factor of what the skill gathers, if the env tracks it."""
+        for key in spec.gain:
+            block = GATHERED_FROM.get(key.split(":")[-1], key.split(":")[-1].upper())
+            name = f"closest:{block}"
+            if name in self.registry:
+                return name
+        return None
+
+    def remedies(self, cause: str, spec: SkillSpec, kb: KnowledgeBase) -> list[str]:
+        """Prerequisites from the KB's gains that answer ``cause`` (the weakest tier first)."""
+        if cause == "timeout":
+            return []
+        kind = "sword" if cause.startswith("death") else "pickaxe"
+        have = set(spec.requirements) | set(spec.gain)
+        tools = [
+            key
+            for key in _in_kb_order(kb)
+            if key.endswith(f"_{kind}") and is_durable(self.registry, key)
+        ]
+        return [key for key in tools if key not in have][:1]
+
+
+def dominant_cause(fails: list[Execution], block: str | None) -> tuple[str, float]:
+    """The most common failure cause and its share of the failures."""
+    causes: Counter = Counter()
+    for e in fails:
+        if e.outcome == "death":
+            causes[f"death ({e.death_cause})"] += 1
+        elif block and e.nearest.get(block, UNSEEN_DISTANCE) >= UNSEEN_DISTANCE:
+            causes[f"never near {block.split(':')[1]}"] += 1
+        else:
+            causes["timeout"] += 1
+    cause, count = causes.most_common(1)[0]
+    return cause, count / len(fails)
+
+
+def _in_kb_order(kb: KnowledgeBase) -> list[str]:
+    seen: list[str] = []
+    gains = provided_gains(kb)
+    for skill in kb.skills:
+        seen += [k for k in skill.gain if k in gains and k not in seen]
+    return seen
+
+
+def _count_changes(old: SkillSpec, new: SkillSpec) -> list[str]:
+    return [
+        f"{field} {key}: {before or '-'} -> {after or '-'}"
+        for field, changes in spec_diff(old, new).items()
+        for key, (before, after) in changes.items()
+    ]
+
+
+def summary(executions: list[Execution]) -> dict:
+    """Median length and outcome counts, for logs."""
+    return {
+        "executions": len(executions),
+        "outcomes": dict(Counter(e.outcome for e in executions)),
+        "median_length": median(e.length for e in executions) if executions else None,
+    }

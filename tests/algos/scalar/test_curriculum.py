@@ -1,0 +1,91 @@
+"""Curriculum loop: the trajectory-analysis seam restarts a refined skill."""
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.learner import ScalarConfig
+from scalar.algos.scalar.moe import MoEConfig, init_moe, reset_expert
+from scalar.algos.scalar.review import AnalysisConfig
+from scalar.analysis.revision import Revision
+from scalar.envs.craftax import EnvConfig
+from scalar.experiments.rundir import RunDir
+from scalar.rl.config import PPOConfig
+
+TRUE_KB = str(Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.json")
+
+
+def test_reset_expert_replaces_only_that_expert():
+    cfg = MoEConfig(
+        obs_dim=3,
+        num_actions=2,
+        max_skills=4,
+        hidden=4,
+        depth=4,
+        shared_layers=1,
+        tile=128,
+        max_active=4,
+    )
+    a, b = init_moe(jax.random.PRNGKey(0), cfg), init_moe(jax.random.PRNGKey(1), cfg)
+    out = reset_expert(a, b, 2)
+    for name in ("experts", "actor", "critic"):
+        for o, x, y in zip(
+            jax.tree.leaves(out[name]), jax.tree.leaves(a[name]), jax.tree.leaves(b[name])
+        ):
+            assert jnp.array_equal(o[2], y[2]) and jnp.array_equal(o[:2], x[:2])
+    assert jnp.array_equal(out["shared"][0]["w"], a["shared"][0]["w"])
+
+
+class RefineOnce:
+    """Scripted analyst: the first review of each skill edits its description."""
+
+    name = "scripted"
+
+    def __init__(self):
+        self.reviews = []
+
+    def review(self, spec, kb, evidence):
+        first = spec.skill_name not in {name for name, _ in self.reviews}
+        self.reviews.append((spec.skill_name, evidence.kind))
+        if first:
+            new = spec.model_copy(update={"description": spec.description + " (refined)"})
+            return Revision(new, self.name, ("scripted",))
+        return None
+
+
+def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path):
+    ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
+    # never graduates and always gets failure analysis: a review per skill, whatever happens
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
+    cfg = TrainRunConfig(
+        EnvConfig("classic"),
+        ppo,
+        ScalarConfig(max_skills=24, max_plan=4),
+        goal="place_table",
+        kb_path=TRUE_KB,
+        frames_per_skill=8 * 16 * 3,
+        graduate_at=1.0,
+        analysis=analysis,
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    analyst = RefineOnce()
+    library = train_scalar(cfg, run, analyst=analyst)
+    # reviewed at first success, or at the end of a budget below 2% success
+    names = [name for name, _ in analyst.reviews]
+    assert names[:2] == ["Collect Wood", "Collect Wood"] and names.count("Place Table") >= 2
+    # Place Table restarts after Collect Wood is trained: the library is saved with params
+    assert [(r.skill, r.restarts) for r in library.records] == [
+        ("Collect Wood", 1),
+        ("Place Table", 1),
+    ]
+    version = json.loads((run.path / "specs" / "collect_wood.v1.json").read_text())
+    assert version["after"]["description"].endswith("(refined)")
+    assert version["evidence"]["kind"] == analyst.reviews[0][1]
+    assert version["analyst"] == "scripted" and "evidence_text" in version
+    saved = json.loads((run.path / "library" / "meta.json").read_text())
+    wood = next(s for s in saved["kb"]["skills"] if s["skill_name"] == "Collect Wood")
+    assert wood["description"].endswith("(refined)")
+    assert run.status["state"] == "finished" and run.status["compilations"] == 1

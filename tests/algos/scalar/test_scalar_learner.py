@@ -1,0 +1,99 @@
+"""SCALAR learner on real Craftax: one compilation while plans and tables change."""
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from scalar.algos.scalar.chain import PlanArrays
+from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
+from scalar.rl.config import PPOConfig
+from scalar.skills import load_bundled_kb, load_kb
+from scalar.skills.compile import compile_skills, skill_index
+
+TRUE_KB = Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.json"
+
+
+def test_update_compiles_once_across_plans_and_tables(classic_env):
+    cfg = PPOConfig(num_envs=8, num_steps=8, num_minibatches=2, hidden=32, update_epochs=1)
+    learner = ScalarLearner(
+        classic_env,
+        cfg,
+        ScalarConfig(max_skills=24, max_plan=6, tile=8),
+        frames_per_skill=8 * 8 * 10,
+    )
+    true_kb, hand_kb = load_kb(TRUE_KB), load_bundled_kb("classic")
+    reg = classic_env.registry
+    tables = [compile_skills(kb.skills, reg, max_skills=24) for kb in (true_kb, hand_kb)]
+    ids = skill_index(true_kb.skills)
+    plans = [
+        PlanArrays.build([(ids["Collect Wood"], 1)], 6),
+        PlanArrays.build(
+            [(ids["Collect Wood"], 3), (ids["Place Table"], 1), (ids["Make Wood Pickaxe"], 1)], 6
+        ),
+    ]
+    state = learner.init(jax.random.PRNGKey(0), tables[0], plans[0], 0.9)
+    for i in range(4):
+        state, metrics = learner.update(state)
+        state = learner.set_task(state, tables[i % 2], plans[(i + 1) % 2])
+    assert learner.trace_count == 1
+    m = jax.device_get(metrics)
+    assert m["frames"] == 64 and 0 <= m["target_frames"] <= 64
+    assert np.isfinite(m["loss"]["total"])
+
+
+def test_plans_beyond_the_routing_bound_are_refused(classic_env):
+    import pytest
+
+    cfg = PPOConfig(num_envs=8, num_steps=8, num_minibatches=2, hidden=16)
+    learner = ScalarLearner(
+        classic_env, cfg, ScalarConfig(max_skills=8, max_plan=4, max_active=2), frames_per_skill=640
+    )
+    with pytest.raises(ValueError, match="3 distinct skills"):
+        learner.check_plan(PlanArrays.build([(0, 1), (1, 1), (2, 1)], 4))
+    learner.check_plan(PlanArrays.build([(0, 1), (1, 1), (0, 2)], 4))  # repeats are fine
+
+
+def test_update_trains_the_plans_experts_and_leaves_the_rest_untouched(classic_env):
+    """The PPO step runs on a compact copy of the plan's experts; others stay bit-equal,
+    their Adam moments too (no drift of trained skills outside the plan)."""
+    import jax.numpy as jnp
+
+    from scalar.algos.scalar.moe import active_experts, put_experts, take_experts
+
+    cfg = PPOConfig(num_envs=8, num_steps=8, num_minibatches=2, hidden=16, update_epochs=1)
+    learner = ScalarLearner(
+        classic_env,
+        cfg,
+        ScalarConfig(max_skills=24, max_plan=4, max_active=3),
+        frames_per_skill=8 * 8 * 10,
+    )
+    kb = load_kb(TRUE_KB)
+    table = compile_skills(kb.skills, classic_env.registry, max_skills=24)
+    ids = skill_index(kb.skills)
+    plan = PlanArrays.build([(ids["Collect Wood"], 2), (ids["Place Table"], 1)], 4)
+    active = active_experts(plan, learner.network_config)
+    assert active.tolist() == sorted([ids["Collect Wood"], ids["Place Table"]]) + [24]
+    state = learner.init(jax.random.PRNGKey(0), table, plan, 0.9)
+    # give every expert a non-zero Adam moment, as after earlier training
+    clip, adam = state.opt_state
+    bump = lambda tree: jax.tree.map(lambda x: x + 0.5, tree)  # noqa: E731
+    state = state.replace(opt_state=(clip, adam._replace(mu=bump(adam.mu), nu=bump(adam.nu))))
+    before = jax.device_get((state.params, state.opt_state))
+    state, _ = learner.update(state)
+    after = jax.device_get((state.params, state.opt_state))
+    rows = set(active.tolist()) - {24}
+    w0, w1 = before[0]["experts"][0]["w"], after[0]["experts"][0]["w"]
+    for e in range(24):
+        same = np.array_equal(w0[e], w1[e])
+        assert same == (e not in rows), e
+    mu0 = before[1][1].mu["actor"]["w"]
+    mu1 = after[1][1].mu["actor"]["w"]
+    assert all(np.array_equal(mu0[e], mu1[e]) for e in range(24) if e not in rows)
+    assert not np.array_equal(before[0]["shared"][0]["w"], after[0]["shared"][0]["w"])
+    # take/put round-trip is the identity
+    params = state.params
+    back = put_experts(params, take_experts(params, active), active)
+    assert all(
+        jnp.array_equal(a, b) for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(params))
+    )

@@ -1,0 +1,155 @@
+"""Every registered baseline on real Craftax through the same host loop: a run directory,
+a crash and a resume, a checkpoint that rebuilds its policy, and ``scalar eval``."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from scalar.algos import REGISTRY, get_algorithm, names
+from scalar.cli.main import app
+from scalar.envs.craftax import EnvConfig
+from scalar.experiments.baseline import BaselineRunConfig, _resume_point, train_baseline
+from scalar.experiments.rundir import RunDir
+from scalar.rl.checkpoint import read_item
+
+runner = CliRunner()
+BASELINES = names("baseline")
+TINY = {"num_envs": 8, "hidden": 16, "num_steps": 16, "num_minibatches": 2}
+
+
+def test_every_registry_entry_loads_with_paper_and_cpu_presets():
+    for name, entry in REGISTRY.items():
+        algorithm = get_algorithm(name)
+        assert algorithm.name == name
+        assert {"paper", "cpu"} <= set(algorithm.presets)
+        if entry.kind == "baseline":
+            assert algorithm.make_learner and algorithm.make_policy and algorithm.network_type
+    assert get_algorithm("PPO_FC").name == "ppo-fc"
+
+
+def test_baseline_help_lists_the_registry():
+    result = runner.invoke(app, ["baseline", "--help"])
+    assert result.exit_code == 0
+    for name in BASELINES:
+        assert name in result.output
+    result = runner.invoke(app, ["baseline", "ppo-xyz"])
+    assert result.exit_code == 2 and "unknown algorithm 'ppo-xyz'" in result.output
+    result = runner.invoke(app, ["baseline", "ppo-fc", "--set", "lr=fast"])
+    assert result.exit_code == 2 and "lr must be a float" in result.output
+    result = runner.invoke(app, ["baseline", "ppo-fc", "--set", "warp=9"])
+    assert result.exit_code == 2 and "no field 'warp'" in result.output
+
+
+class Crash(RuntimeError):
+    pass
+
+
+@pytest.mark.parametrize("algo", BASELINES)
+def test_crash_resume_and_eval(algo, tmp_path):
+    algorithm = get_algorithm(algo)
+    config = algorithm.preset("cpu", **TINY)
+    cfg = BaselineRunConfig(
+        algo, EnvConfig("classic"), config, frames=4 * 8 * 16, seed=1, checkpoint_every=2
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+
+    def crash_at_third(record):
+        if record["update"] == 3:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train_baseline(cfg, run, sinks=[_Jsonl(run)], progress=crash_at_third)
+    status = run.status
+    assert status["state"] == "failed" and "Crash" in status["error"]
+    ckpt = run.latest_checkpoint()
+    assert ckpt.name == "00000002"
+    # what a resume starts from is exactly what was saved (envs aside)
+    learner = algorithm.make_learner(_env(), config, cfg.frames)
+    template = learner.init(jax.random.PRNGKey(9))
+    restored, update = _resume_point(run, template)
+    saved = read_item(ckpt, "state")
+    assert update == 2 and int(restored.update_step) == 2
+    for a, b in zip(jax.tree.leaves(restored.params), jax.tree.leaves(saved["params"])):
+        np.testing.assert_array_equal(a, b)
+
+    result = runner.invoke(app, ["resume", str(run.path)])
+    assert result.exit_code == 0, result.output
+    status = run.status
+    assert status["state"] == "finished" and status["update"] == 4 and status["compilations"] == 1
+    updates = [r["update"] for r in run.read_metrics()]
+    assert updates == [1, 2, 3, 4]  # the crashed update 3 was dropped and redone once
+    result = runner.invoke(app, ["eval", str(run.path), "--episodes", "3", "--max-steps", "30"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((run.path / "eval.json").read_text())
+    assert report["policy"].startswith(algo) and report["episodes"] == 3
+
+
+def _env():
+    from scalar.envs.craftax import CraftaxEnv
+
+    return CraftaxEnv(EnvConfig("classic"))
+
+
+class _Jsonl:
+    def __init__(self, run):
+        self.run = run
+
+    def write(self, record):
+        self.run.append_metrics(record)
+
+    def close(self):
+        pass
+
+
+def test_sigkill_then_resume_a_recurrent_baseline(tmp_path):
+    out = tmp_path / "rnn"
+    args = [
+        sys.executable,
+        "-m",
+        "scalar.cli.main",
+        "baseline",
+        "ppo-rnn",
+        "--frames",
+        str(12 * 8 * 16),
+        "--num-envs",
+        "8",
+        "--hidden",
+        "16",
+        "--set",
+        "num_steps=16",
+        "--set",
+        "num_minibatches=2",
+        "--checkpoint-every",
+        "2",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(
+        args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy()
+    )
+    deadline = time.time() + 300
+    ckpts = out / "checkpoints"
+    while time.time() < deadline and proc.poll() is None:
+        if ckpts.is_dir() and any(not p.name.startswith(".") for p in ckpts.iterdir()):
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.stdout.read()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert json.loads((out / "status.json").read_text())["state"] == "running"
+    result = runner.invoke(app, ["resume", str(out)])
+    assert result.exit_code == 0, result.output
+    status = json.loads((out / "status.json").read_text())
+    assert status["state"] == "finished" and status["frames"] == 12 * 8 * 16
+    updates = [json.loads(x)["update"] for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert updates == list(range(1, 13))
+    result = runner.invoke(app, ["eval", str(out), "--episodes", "2", "--max-steps", "20"])
+    assert result.exit_code == 0, result.output

@@ -1,0 +1,60 @@
+"""Cutting recorded arrays into executions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scalar.analysis.recordings import action_names, extract
+from scalar.symbolic.registry import get_registry
+
+REGISTRY = get_registry("classic")
+WOOD, HEALTH = REGISTRY.index("wood"), REGISTRY.index("intrinsic:health")
+
+
+def trace(horizon=8, envs=2):
+    d = REGISTRY.size
+    z = np.zeros((horizon, envs, d), np.float32)
+    for name in ("health", "food", "drink", "energy"):
+        z[..., REGISTRY.index(f"intrinsic:{name}")] = 9
+    return {
+        "z": z,
+        "z_next": z.copy(),
+        "action": np.zeros((horizon, envs), np.int32),
+        "pointer": np.zeros((horizon, envs), np.int32),
+        "restored": np.zeros((horizon, envs), bool),
+        "finished": np.zeros((horizon, envs), bool),
+        "done": np.zeros((horizon, envs), bool),
+    }
+
+
+def test_success_then_death_then_unfinished():
+    t = trace()
+    # env 0: step 0 collects a wood at t=1 and finishes at t=2; step 1 dies at t=5
+    t["z_next"][1:, 0, WOOD] = 1
+    t["z"][2:, 0, WOOD] = 1
+    t["action"][1, 0] = 5
+    t["finished"][2, 0] = True
+    t["pointer"][3:6, 0] = 1
+    t["z_next"][5, 0, HEALTH] = 0
+    t["done"][5, 0] = True
+    # env 1 never finishes step 0
+    steps = [("Collect Wood", 1), ("Place Table", 1)]
+    out = extract(t, REGISTRY, steps, unfinished_after=4)
+    first, second = out[0], out[1]
+    wood = next(e for e in first if e.success)
+    assert wood.length == 3 and wood.changes[0].t == 1
+    assert wood.changes[0].deltas == {"wood": 1.0}
+    assert wood.changes[0].action == action_names("classic")[5]
+    assert wood.z_start["wood"] == 0 and wood.z_end["wood"] == 1
+    death = second[0]
+    assert death.outcome == "death" and death.death_cause == "health" and death.length == 3
+    # env 0 starts a new episode at t=6 (2 steps: too short); env 1 ran all 8 steps
+    unfinished = [e for e in first if e.outcome == "unfinished"]
+    assert len(unfinished) == 1 and unfinished[0].length == 8
+
+
+def test_limit_keeps_the_first_successes():
+    t = trace(horizon=6, envs=3)
+    t["finished"][0, :] = True
+    out = extract(t, REGISTRY, [("Collect Wood", 1)], limit=2)
+    assert [e.success for e in out[0]] == [True, True]

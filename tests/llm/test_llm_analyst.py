@@ -1,0 +1,166 @@
+"""The LLM analyst: scripted answers go through apply_rules; bad output never crashes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from scalar.analysis.revision import Evidence
+from scalar.analysis.trajectory import Change, Execution
+from scalar.llm.client import LLMClient
+from scalar.llm.fake import ScriptedProvider
+from scalar.llm.llm_analyst import LLMAnalyst
+from scalar.skills.expressions import CountExpr
+from scalar.skills.kb import load_bundled_kb
+from scalar.symbolic.registry import get_registry
+
+REGISTRY = get_registry("classic")
+
+
+@pytest.fixture(scope="module")
+def kb():
+    return load_bundled_kb("classic")
+
+
+def analyst_for(*replies: str) -> tuple[LLMAnalyst, ScriptedProvider]:
+    provider = ScriptedProvider(list(replies))
+    return LLMAnalyst(LLMClient(provider, sleep=lambda _: None), REGISTRY), provider
+
+
+def table_run(wood: float = 4) -> Execution:
+    """Place Table succeeding with one wood used (the bundled KB says four)."""
+    return Execution(
+        skill="Place Table",
+        n=1,
+        outcome="success",
+        z_start={"wood": wood, "intrinsic:health": 9},
+        z_end={"wood": wood - 1, "achievement:PLACE_TABLE": 1, "intrinsic:health": 9},
+        changes=(Change(3, "PLACE_TABLE", {"wood": -1, "achievement:PLACE_TABLE": 1}),),
+        action_counts={"LEFT": 2, "PLACE_TABLE": 1},
+        length=4,
+    )
+
+
+def stone_run() -> Execution:
+    return Execution(
+        skill="Collect Stone",
+        n=2,
+        outcome="success",
+        z_start={"wood_pickaxe": 1},
+        z_end={"wood_pickaxe": 1, "stone": 2},
+        changes=(Change(5, "DO", {"stone": 1}), Change(9, "DO", {"stone": 1})),
+        action_counts={"DO": 2, "UP": 8},
+        length=10,
+    )
+
+
+def success(skill: str, *runs: Execution, n: int = 1) -> Evidence:
+    return Evidence(kind="success", skill=skill, n=n, executions=runs, success_rate=0.1)
+
+
+def answer(skill: str, **fields) -> str:
+    return json.dumps({"skill_name": skill, **fields})
+
+
+def test_lowering_an_overestimated_consumption_is_applied(kb) -> None:
+    spec = kb.skill("Place Table")
+    reply = answer(
+        "Place Table",
+        updated_requirements={"wood": "lambda n: 1"},
+        updated_consumption={"wood": "lambda n: 1"},
+        updated_gain={},
+    )
+    analyst, provider = analyst_for("I compared the runs.\n```json\n" + reply + "\n```")
+    revision = analyst.review(spec, kb, success("Place Table", table_run(), table_run(5)))
+    assert revision is not None and analyst.last_error is None
+    assert revision.spec.requirements["wood"] == CountExpr.constant(1)
+    assert revision.spec.consumption["wood"] == CountExpr.constant(1)
+    assert revision.spec.termination == spec.termination  # only the counts changed
+    assert revision.analyst == "llm"
+    assert "requirements: wood lambda n: 4 -> lambda n: 1" in revision.reasons
+    assert revision.details["template"] == "analysis_success.v1"
+    assert revision.details["answer"]["updated_consumption"] == {"wood": "lambda n: 1"}
+    prompt = provider.requests[0].messages[0].content
+    assert "ACTION SUMMARY" in prompt and "t=3 action=PLACE_TABLE" in prompt
+    others = prompt.split("## The other skills", 1)[1].split("## Successful runs", 1)[0]
+    assert "Make Wood Pickaxe" in others and '"termination"' not in others
+    assert '"skill_name": "Place Table"' not in others
+
+
+def test_dropping_a_tool_without_proof_is_refused(kb) -> None:
+    spec = kb.skill("Collect Stone")
+    reply = answer(
+        "Collect Stone",
+        updated_requirements={},
+        updated_consumption={},
+        updated_gain={
+            "stone": {"type": "inventory", "expression": "lambda n: n"},
+            "iron": "lambda n: 1",
+        },
+    )
+    analyst, _ = analyst_for(reply)
+    assert analyst.review(spec, kb, success("Collect Stone", stone_run(), n=2)) is None
+    notes = analyst.last_details["notes"]
+    assert any("kept 'wood_pickaxe'" in note for note in notes)
+    assert any("refused gain 'iron'" in note for note in notes)
+    assert analyst.last_error is None
+
+
+def test_garbage_output_returns_none_with_the_reason(kb) -> None:
+    analyst, provider = analyst_for("no idea", "[1, 2", answer("Place Table", updated_gain=5))
+    assert analyst.review(kb.skill("Place Table"), kb, success("Place Table", table_run())) is None
+    assert "OutputInvalid" in analyst.last_error and len(provider.requests) == 3
+
+
+def test_an_answer_about_another_skill_is_repaired(kb) -> None:
+    wrong = answer("Collect Wood", updated_consumption={"wood": "lambda n: 1"})
+    right = answer(
+        "Place Table",
+        updated_requirements={"wood": "lambda n: 2"},
+        updated_consumption={"wood": "lambda n: 2"},
+    )
+    analyst, provider = analyst_for(wrong, right)
+    revision = analyst.review(kb.skill("Place Table"), kb, success("Place Table", table_run()))
+    assert revision is not None and revision.spec.consumption["wood"] == CountExpr.constant(2)
+    assert "skill_name must be 'Place Table'" in provider.requests[1].messages[-1].content
+
+
+def test_offline_miss_never_crashes(kb) -> None:
+    analyst = LLMAnalyst(LLMClient(ScriptedProvider(), offline=True), REGISTRY)
+    assert analyst.review(kb.skill("Place Table"), kb, success("Place Table", table_run())) is None
+    assert "OfflineMiss" in analyst.last_error
+
+
+def test_failure_analysis_adds_known_prerequisites_only(kb) -> None:
+    spec = kb.skill("Defeat Zombie")
+    died = Execution(
+        skill="Defeat Zombie",
+        n=1,
+        outcome="death",
+        z_start={"wood_sword": 1},
+        z_end={"wood_sword": 1, "intrinsic:health": 0},
+        changes=(Change(7, "DO", {"intrinsic:health": -9}),),
+        action_counts={"DO": 7},
+        length=8,
+        death_cause="health",
+    )
+    reply = answer(
+        "Defeat Zombie",
+        failure_analysis="The zombie wins fights with a wood sword.",
+        suggested_prerequisites=["stone_sword", "intrinsic:health"],
+        updated_requirements={"wood_sword": "lambda n: 0"},
+    )
+    analyst, provider = analyst_for(reply)
+    evidence = Evidence(kind="failure", skill="Defeat Zombie", n=1, executions=(died,))
+    revision = analyst.review(spec, kb, evidence)
+    assert revision is not None
+    assert revision.spec.requirements["stone_sword"] == CountExpr.constant(1)
+    assert revision.spec.requirements["wood_sword"] == CountExpr.constant(1)  # kept
+    assert "intrinsic:health" not in revision.spec.requirements  # no skill gains it
+    assert revision.reasons[0].startswith("failure analysis: The zombie")
+    notes = revision.details["notes"]
+    assert any("refused requirement 'intrinsic:health'" in note for note in notes)
+    assert revision.details["template"] == "analysis_failure.v1"
+    prompt = provider.requests[0].messages[0].content
+    assert "success rate 0.0%" in prompt and "stone_sword" in prompt
