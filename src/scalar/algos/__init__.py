@@ -11,6 +11,7 @@ from scalar.rl.algorithm import Algorithm, RegistryEntry, UnknownAlgorithmError,
 
 REGISTRY: dict[str, RegistryEntry] = {
     "ppo-fc": RegistryEntry("scalar.algos.ppo_fc", "baseline", "PPO, feed-forward towers (D.3.1)"),
+    "ppo-rnd": RegistryEntry("scalar.algos.ppo_rnd", "baseline", "PPO-FC + an RND novelty bonus"),
     "ppo-rnn": RegistryEntry("scalar.algos.ppo_rnn", "baseline", "PPO with a GRU, on sequences"),
     "scalar": RegistryEntry("scalar.algos.scalar.entry", "skills", "SCALAR (scalar train)"),
 }
