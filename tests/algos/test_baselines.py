@@ -109,29 +109,12 @@ class _Jsonl:
         pass
 
 
-def test_sigkill_then_resume_a_recurrent_baseline(tmp_path):
-    out = tmp_path / "rnn"
-    args = [
-        sys.executable,
-        "-m",
-        "scalar.cli.main",
-        "baseline",
-        "ppo-rnn",
-        "--frames",
-        str(12 * 8 * 16),
-        "--num-envs",
-        "8",
-        "--hidden",
-        "16",
-        "--set",
-        "num_steps=16",
-        "--set",
-        "num_minibatches=2",
-        "--checkpoint-every",
-        "2",
-        "--out",
-        str(out),
-    ]
+@pytest.mark.parametrize("algo", BASELINES)
+def test_sigkill_then_resume(algo, tmp_path):
+    out = tmp_path / algo
+    flags = f"--frames {12 * 8 * 16} --num-envs 8 --hidden 16 --set num_steps=16"
+    flags += f" --set num_minibatches=2 --checkpoint-every 2 --out {out}"
+    args = [sys.executable, "-m", "scalar.cli.main", "baseline", algo, *flags.split()]
     proc = subprocess.Popen(
         args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy()
     )
