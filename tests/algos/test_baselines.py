@@ -18,7 +18,7 @@ from scalar.cli.main import app
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.baseline import BaselineRunConfig, _resume_point, train_baseline
 from scalar.experiments.rundir import RunDir
-from scalar.rl.checkpoint import read_item
+from scalar.rl.checkpoint import read_item, state_dict
 
 runner = CliRunner()
 BASELINES = names("baseline")
@@ -53,7 +53,7 @@ class Crash(RuntimeError):
 
 
 @pytest.mark.parametrize("algo", BASELINES)
-def test_crash_resume_and_eval(algo, tmp_path):
+def test_a_crash_marks_the_run_failed_and_resume_restores_the_saved_state(algo, tmp_path):
     algorithm = get_algorithm(algo)
     config = algorithm.preset("cpu", **TINY)
     cfg = BaselineRunConfig(
@@ -77,19 +77,14 @@ def test_crash_resume_and_eval(algo, tmp_path):
     restored, update = _resume_point(run, template)
     saved = read_item(ckpt, "state")
     assert update == 2 and int(restored.update_step) == 2
-    for a, b in zip(jax.tree.leaves(restored.params), jax.tree.leaves(saved["params"])):
-        np.testing.assert_array_equal(a, b)
+    got = state_dict(restored.replace(runner=None))
+    for part in ("params", "opt_state", "aux", "key"):  # aux: RND's predictor, normalisers
+        leaves, want = jax.tree.leaves(got[part]), jax.tree.leaves(saved[part])
+        assert len(leaves) == len(want)
+        for a, b in zip(leaves, want):
+            np.testing.assert_array_equal(a, b)
 
-    result = runner.invoke(app, ["resume", str(run.path)])
-    assert result.exit_code == 0, result.output
-    status = run.status
-    assert status["state"] == "finished" and status["update"] == 4 and status["compilations"] == 1
-    updates = [r["update"] for r in run.read_metrics()]
-    assert updates == [1, 2, 3, 4]  # the crashed update 3 was dropped and redone once
-    result = runner.invoke(app, ["eval", str(run.path), "--episodes", "3", "--max-steps", "30"])
-    assert result.exit_code == 0, result.output
-    report = json.loads((run.path / "eval.json").read_text())
-    assert report["policy"].startswith(algo) and report["episodes"] == 3
+    assert [r["update"] for r in run.read_metrics()] == [1, 2, 3]
 
 
 def _env():
@@ -132,7 +127,10 @@ def test_sigkill_then_resume(algo, tmp_path):
     assert result.exit_code == 0, result.output
     status = json.loads((out / "status.json").read_text())
     assert status["state"] == "finished" and status["frames"] == 12 * 8 * 16
+    assert status["compilations"] == 1
     updates = [json.loads(x)["update"] for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert updates == list(range(1, 13))
     result = runner.invoke(app, ["eval", str(out), "--episodes", "2", "--max-steps", "20"])
     assert result.exit_code == 0, result.output
+    report = json.loads((out / "eval.json").read_text())
+    assert report["policy"] == f"{algo}@{12 * 8 * 16}" and report["episodes"] == 2

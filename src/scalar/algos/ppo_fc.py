@@ -59,6 +59,7 @@ class PPOFCLearner(PPOSkeleton):
             value_streams=self.value_streams,
         )
         self.network = ActorCritic.from_config(self.network_config)
+        self._reset_envs = jax.jit(self.vec.reset)
         super().__init__(config, total_frames)
 
     def init(self, key: jax.Array) -> LearnerState:
@@ -68,7 +69,7 @@ class PPOFCLearner(PPOSkeleton):
         return LearnerState(
             params=params,
             opt_state=self.tx.init(self.trained(params, aux)),
-            runner=Runner(self.vec.reset(env_key)),
+            runner=Runner(self._reset_envs(env_key)),
             hyper=PPOHyper.from_config(self.config),
             key=key,
             update_step=jnp.zeros((), jnp.int32),

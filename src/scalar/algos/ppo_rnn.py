@@ -107,6 +107,7 @@ class PPORNNLearner(PPOSkeleton):
         self.vec = make_vec(env, config.num_envs, vec)
         self.network_config = RecurrentConfig(self.vec.obs_dim, self.vec.num_actions, config.hidden)
         self.network = RecurrentActorCritic.from_config(self.network_config)
+        self._reset_envs = jax.jit(self.vec.reset)
         super().__init__(config, total_frames)
 
     def fresh_memory(self, num_envs: int) -> Memory:
@@ -122,7 +123,7 @@ class PPORNNLearner(PPOSkeleton):
         return LearnerState(
             params=params,
             opt_state=self.tx.init(params),
-            runner=Runner(self.vec.reset(env_key), self.fresh_memory(n)),
+            runner=Runner(self._reset_envs(env_key), self.fresh_memory(n)),
             hyper=PPOHyper.from_config(self.config),
             key=key,
             update_step=jnp.zeros((), jnp.int32),
