@@ -1,0 +1,41 @@
+"""What every command module shares: the console, the one-line error, run helpers."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from pathlib import Path
+from typing import NoReturn
+
+import typer
+from rich.console import Console
+
+from scalar.symbolic.registry import ENV_NAMES
+
+console = Console(stderr=True)
+
+
+def fail(message: str) -> NoReturn:
+    """One clear line on stderr, exit code 2."""
+    console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+def check_env(env: str) -> str:
+    if env not in ENV_NAMES:
+        fail(f"unknown env {env!r}; choose one of {', '.join(ENV_NAMES)}")
+    return env
+
+
+def _sigterm_as_interrupt() -> None:
+    """Treat SIGTERM (kill, timeout, a cluster scheduler) like Ctrl-C: mark the run."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _default_out(kind: str, env: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{kind}-{env}-{stamp}"

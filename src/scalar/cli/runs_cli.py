@@ -1,0 +1,226 @@
+"""``scalar baseline`` and ``scalar eval``: train a registered baseline, evaluate any run.
+
+Both reach algorithms through the registry (``scalar.algos``); how a run of each
+registry kind is evaluated is the ``EVALUATE`` table.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from scalar.cli.common import _default_out, _sigterm_as_interrupt, check_env, console, fail
+
+
+def _algorithm_list(kind: str) -> str:
+    from scalar.algos import REGISTRY
+
+    return "; ".join(f"{name}: {e.summary}" for name, e in REGISTRY.items() if e.kind == kind)
+
+
+def _baseline_config(algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings):
+    """Resolve the flags into a BaselineRunConfig, or fail with one line."""
+    from scalar.algos import entry, get_algorithm
+    from scalar.envs.craftax import EnvConfig
+    from scalar.experiments.baseline import BaselineRunConfig
+    from scalar.rl.algorithm import UnknownAlgorithmError, parse_setting
+    from scalar.rl.config import derive
+
+    check_env(env)
+    try:
+        if entry(algo).kind != "baseline":
+            fail(f"{algo} is not a baseline; train it with `scalar train`")
+        algorithm = get_algorithm(algo)
+    except UnknownAlgorithmError as err:
+        fail(str(err))
+    if frames <= 0:
+        fail(f"--frames must be > 0, got {frames}")
+    if num_envs is not None and num_envs <= 0:
+        fail(f"--num-envs must be > 0, got {num_envs}")
+    if checkpoint_every <= 0:
+        fail(f"--checkpoint-every must be > 0, got {checkpoint_every}")
+    try:
+        overrides = dict(parse_setting(algorithm.config_type, s) for s in settings)
+        config = algorithm.preset(preset, num_envs=num_envs, hidden=hidden, **overrides)
+        derive(config, frames)
+    except ValueError as err:
+        fail(str(err))
+    return BaselineRunConfig(
+        algorithm.name, EnvConfig(name=env), config, frames, seed, checkpoint_every=checkpoint_every
+    )
+
+
+def baseline_cmd(
+    algo: str = typer.Argument(..., help="Registered baseline (see above)."),
+    env: str = typer.Option("classic", help="classic (Craftax-Classic) or craftax."),
+    frames: int = typer.Option(2_000_000, help="Environment frames to train for."),
+    preset: str = typer.Option("cpu", help="Hyperparameter preset: cpu or paper."),
+    num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
+    hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
+    settings: list[str] = typer.Option(
+        [], "--set", help="Override any config field, KEY=VALUE (repeatable): --set lr=1e-4."
+    ),
+    seed: int = typer.Option(0, help="Random seed."),
+    out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
+    checkpoint_every: int = typer.Option(50, help="Updates between checkpoints."),
+    wandb: str | None = typer.Option(None, help="Also log to this wandb project."),
+) -> None:
+    from scalar.experiments.rundir import RunDir, RunDirError
+
+    cfg = _baseline_config(
+        algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings
+    )
+    try:
+        run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
+    except RunDirError as err:
+        fail(str(err))
+    _run_baseline(cfg, run, wandb=wandb)
+
+
+def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> None:
+    from scalar import jaxcache
+    from scalar.cli.progress import TrainProgress
+    from scalar.experiments.baseline import train_baseline
+    from scalar.experiments.sinks import JsonlSink, TensorBoardSink, WandbSink
+    from scalar.rl.checkpoint import CheckpointError
+
+    jaxcache.enable()
+    sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
+    if wandb:
+        sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
+    console.print(f"{cfg.algo} run directory: [bold]{run.path}[/]")
+    progress = TrainProgress(cfg.to_dict()["derived"]["total_frames"], console)
+    _sigterm_as_interrupt()
+    try:
+        with progress:
+            train_baseline(cfg, run, sinks, progress.update, resume=resume)
+    except KeyboardInterrupt:
+        console.print(f"interrupted; checkpoint saved; resume with: scalar resume {run.path}")
+        raise typer.Exit(130) from None
+    except CheckpointError as err:
+        fail(str(err))
+    finally:
+        for sink in sinks:
+            sink.close()
+    console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
+
+
+def eval_cmd(
+    run_dir: Path | None = typer.Argument(None, help="A finished run directory."),
+    episodes: int = typer.Option(256, help="Fresh episodes to run to their end."),
+    seed: int = typer.Option(12345, help="Evaluation seed (worlds differ from training)."),
+    max_steps: int | None = typer.Option(None, help="Cap episode length (default: the game's)."),
+    random_policy: bool = typer.Option(
+        False, "--random", help="Evaluate a uniform-random policy instead (needs --env)."
+    ),
+    env: str = typer.Option("classic", help="Env for --random."),
+    out: Path | None = typer.Option(
+        None, help="Where to write the JSON (default RUN_DIR/eval.json)."
+    ),
+) -> None:
+    """Evaluate a saved policy: per-achievement success rate (with SE) and episode length."""
+    if episodes < 1:
+        fail(f"--episodes must be >= 1, got {episodes}")
+    if max_steps is not None and max_steps < 1:
+        fail(f"--max-steps must be >= 1, got {max_steps}")
+    from scalar.algos import entry
+    from scalar.experiments.rundir import RunDir, RunDirError
+    from scalar.rl.algorithm import UnknownAlgorithmError
+
+    if random_policy:
+        check_env(env)
+        return _eval_random(env, episodes, seed, max_steps, out)
+    if run_dir is None:
+        fail("give a RUN_DIR to evaluate, or --random --env ENV")
+    try:
+        opened = RunDir.open(run_dir)
+        kind = entry(opened.algo).kind
+    except (RunDirError, UnknownAlgorithmError) as err:
+        fail(str(err))
+    EVALUATE[kind](opened, episodes, seed, max_steps, out)
+
+
+def _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target) -> None:
+    from scalar import jaxcache
+    from scalar.cli.progress import EvalProgress, print_eval_table
+    from scalar.experiments.evaluate import evaluate
+    from scalar.experiments.rundir import write_json_atomic
+
+    jaxcache.enable()
+    with EvalProgress(episodes, console) as bar:
+        result = evaluate(env_cfg, policy, name, episodes, seed, max_steps, progress=bar.update)
+    print_eval_table(result)
+    if target:
+        write_json_atomic(Path(target), result.to_dict())
+        console.print(f"wrote {target}")
+    else:
+        sys.stdout.write(json.dumps(result.to_dict()) + "\n")
+
+
+def _eval_random(env, episodes, seed, max_steps, out) -> None:
+    from scalar.envs.craftax import CraftaxEnv, EnvConfig
+    from scalar.experiments.evaluate import random_policy
+
+    env_cfg = EnvConfig(name=env)
+    policy = random_policy(CraftaxEnv(env_cfg).num_actions)
+    _run_eval(env_cfg, policy, "random", episodes, seed, max_steps, out)
+
+
+def _eval_baseline(run, episodes, seed, max_steps, out) -> None:
+    from scalar.experiments.rundir import RunDirError
+    from scalar.rl.checkpoint import CheckpointError, load_policy
+
+    try:
+        policy, env_cfg, meta = load_policy(run.require_finished())
+    except (RunDirError, CheckpointError) as err:
+        fail(str(err))
+    name = f"{meta['algo']}@{meta.get('frames', '?')}"
+    _run_eval(env_cfg, policy, name, episodes, seed, max_steps, out or run.path / "eval.json")
+
+
+def _eval_scalar(run, episodes, seed, max_steps, out) -> None:
+    from scalar import jaxcache
+    from scalar.algos.scalar.curriculum import TrainRunConfig
+    from scalar.algos.scalar.evaluate import evaluate_scalar
+    from scalar.algos.scalar.library import load_library
+    from scalar.cli.progress import EvalProgress, print_scalar_eval
+    from scalar.experiments.rundir import RunDirError, write_json_atomic
+    from scalar.rl.checkpoint import CheckpointError
+
+    if run.status.get("state") != "finished":
+        raise RunDirError(f"{run.path} is not a finished run (status: {run.status.get('state')})")
+    cfg = TrainRunConfig.from_dict(run.config)
+    try:
+        library = load_library(run.path / "library")
+    except CheckpointError as err:
+        fail(str(err))
+    jaxcache.enable()
+    with EvalProgress(episodes, console) as bar:
+        result = evaluate_scalar(
+            library,
+            cfg.env,
+            cfg.goal,
+            cfg.scalar.max_plan,
+            episodes,
+            seed,
+            max_steps,
+            progress=bar.update,
+        )
+    print_scalar_eval(result)
+    target = Path(out) if out else run.path / "eval.json"
+    write_json_atomic(target, result)
+    console.print(f"wrote {target}")
+
+
+EVALUATE = {"baseline": _eval_baseline, "skills": _eval_scalar}
+"""How a finished run of each registry kind is evaluated."""
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``baseline`` and ``eval`` to ``app``."""
+    help_text = "Train a baseline agent. ALGO is one of: " + _algorithm_list("baseline")
+    app.command("baseline", help=help_text)(baseline_cmd)
+    app.command("eval")(eval_cmd)
