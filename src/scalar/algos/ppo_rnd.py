@@ -7,7 +7,8 @@ been trained. Observations are normalised by running moments before both network
 see them. Intrinsic rewards are divided by a running estimate of the spread of their
 discounted returns, and have their own, non-episodic value stream (the critic's
 second output). Advantages combine as ``ext_coef * A_ext + int_coef * A_int``; the
-predictor trains in the same minibatches, on its own learning rate.
+predictor trains on a quarter of each minibatch (``predictor_proportion``), on
+its own learning rate.
 """
 
 from __future__ import annotations
@@ -47,6 +48,11 @@ class RNDConfig(PPOConfig):
     """Discount of the intrinsic stream (non-episodic: episode ends do not cut it)."""
     obs_clip: float = 5.0
     """Normalised observations are clipped to +-obs_clip before the RND networks."""
+    predictor_proportion: float = 0.25
+    """Share of each (shuffled) minibatch the predictor trains on. Burda et al.'s
+    RND uses 0.25, so over 4 epochs the predictor sees about one pass of the data;
+    it costs a quarter of the predictor's backward work and keeps the bonus from
+    collapsing early."""
 
 
 @struct.dataclass
@@ -122,6 +128,10 @@ class PPORNDLearner(PPOFCLearner):
     value_streams = 2
 
     def __init__(self, env, config: RNDConfig, total_frames: int, vec=None):
+        if not 0.0 < config.predictor_proportion <= 1.0:
+            raise ValueError(
+                f"predictor_proportion must be in (0, 1], got {config.predictor_proportion}"
+            )
         self.rnd = rnd_network(config)
         super().__init__(env, config, total_frames, vec)
 
@@ -214,7 +224,9 @@ class PPORNDLearner(PPOFCLearner):
         h = state.hyper
         logits, values = self.network.apply(params["ac"], mb.ppo.obs)
         total, info = ppo_loss(logits, values, mb.ppo, h.clip_eps, h.vf_coef, h.ent_coef)
-        predictor = novelty(state.aux.target, params["predictor"], self.rnd, mb.rnd_obs).mean()
+        n = mb.rnd_obs.shape[0]
+        part = mb.rnd_obs[: max(int(n * self.config.predictor_proportion), 1)]
+        predictor = novelty(state.aux.target, params["predictor"], self.rnd, part).mean()
         return total + predictor, RNDLoss(info, predictor)
 
     def metrics(self, state, rollout: Rollout, stats) -> dict:
