@@ -26,6 +26,8 @@ def tiny_run(tmp_path_factory):
         "32",
         "--checkpoint-every",
         "1",
+        "--log-every",
+        "1",
         "--out",
         str(out),
     ]
@@ -45,6 +47,17 @@ def test_baseline_writes_a_complete_run(tiny_run):
     assert all(r["sps"] > 0 and "loss" in r for r in records)
     assert sorted(p.name for p in (tiny_run / "checkpoints").iterdir()) == ["00000001", "00000002"]
     assert any((tiny_run / "tb").iterdir())
+
+
+def test_log_and_checkpoint_intervals_follow_the_frames_an_update_covers():
+    from scalar.cli.runs_cli import _baseline_config
+
+    ppo = _baseline_config("ppo-fc", "classic", 10**7, "cpu", None, None, 0, None, [])
+    assert (ppo.log_every, ppo.checkpoint_every) == (1, 50)  # 16,384 frames an update
+    pqn = _baseline_config("pqn", "classic", 10**7, "cpu", None, None, 0, None, [])
+    assert (pqn.log_every, pqn.checkpoint_every) == (64, 3200)  # 256 frames an update
+    fixed = _baseline_config("pqn", "classic", 10**7, "cpu", None, None, 0, 7, [], log_every=3)
+    assert (fixed.log_every, fixed.checkpoint_every) == (3, 7)
 
 
 def test_eval_writes_rates_with_standard_errors(tiny_run):

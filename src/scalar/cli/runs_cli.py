@@ -21,8 +21,20 @@ def _algorithm_list(kind: str) -> str:
     return "; ".join(f"{name}: {e.summary}" for name, e in REGISTRY.items() if e.kind == kind)
 
 
-def _baseline_config(algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings):
-    """Resolve the flags into a BaselineRunConfig, or fail with one line."""
+LOG_FRAMES = 16_384
+"""Default frames between metric records (one PPO update at the cpu preset)."""
+CHECKPOINT_FRAMES = 819_200
+"""Default frames between checkpoints (50 PPO updates at the cpu preset)."""
+
+
+def _baseline_config(
+    algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings, log_every=None
+):
+    """Resolve the flags into a BaselineRunConfig, or fail with one line.
+
+    Unset ``log_every`` / ``checkpoint_every`` (in updates) follow the frames an
+    update covers, so an algorithm with tiny updates (PQN: one env step each) does
+    not log or checkpoint thousands of times more often than PPO."""
     from scalar.algos import entry, get_algorithm
     from scalar.envs.craftax import EnvConfig
     from scalar.experiments.baseline import BaselineRunConfig
@@ -40,16 +52,23 @@ def _baseline_config(algo, env, frames, preset, num_envs, hidden, seed, checkpoi
         fail(f"--frames must be > 0, got {frames}")
     if num_envs is not None and num_envs <= 0:
         fail(f"--num-envs must be > 0, got {num_envs}")
-    if checkpoint_every <= 0:
-        fail(f"--checkpoint-every must be > 0, got {checkpoint_every}")
+    for flag, value in (("--checkpoint-every", checkpoint_every), ("--log-every", log_every)):
+        if value is not None and value <= 0:
+            fail(f"{flag} must be > 0, got {value}")
     try:
         overrides = dict(parse_setting(algorithm.config_type, s) for s in settings)
         config = algorithm.preset(preset, num_envs=num_envs, hidden=hidden, **overrides)
-        derive(config, frames)
+        per_update = derive(config, frames).frames_per_update
     except ValueError as err:
         fail(str(err))
     return BaselineRunConfig(
-        algorithm.name, EnvConfig(name=env), config, frames, seed, checkpoint_every=checkpoint_every
+        algorithm.name,
+        EnvConfig(name=env),
+        config,
+        frames,
+        seed,
+        log_every=log_every or -(-LOG_FRAMES // per_update),
+        checkpoint_every=checkpoint_every or max(1, round(CHECKPOINT_FRAMES / per_update)),
     )
 
 
@@ -65,13 +84,18 @@ def baseline_cmd(
     ),
     seed: int = typer.Option(0, help="Random seed."),
     out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
-    checkpoint_every: int = typer.Option(50, help="Updates between checkpoints."),
+    checkpoint_every: int | None = typer.Option(
+        None, help="Updates between checkpoints (default: about every 819k frames)."
+    ),
+    log_every: int | None = typer.Option(
+        None, help="Updates between metric records (default: about every 16k frames)."
+    ),
     wandb: str | None = typer.Option(None, help="Also log to this wandb project."),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
     cfg = _baseline_config(
-        algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings
+        algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings, log_every
     )
     try:
         run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
