@@ -23,6 +23,8 @@ from scalar.rl.checkpoint import read_item, state_dict
 runner = CliRunner()
 BASELINES = names("baseline")
 TINY = {"num_envs": 8, "hidden": 16, "num_steps": 16, "num_minibatches": 2}
+EXTRA = {"ppo-trxl": {"embed": 16, "num_heads": 2, "memory_len": 8, "window_grad": 8}}
+"""Settings beyond TINY that an algorithm needs at these sizes."""
 
 
 def test_every_registry_entry_loads_with_paper_and_cpu_presets():
@@ -55,7 +57,7 @@ class Crash(RuntimeError):
 @pytest.mark.parametrize("algo", BASELINES)
 def test_a_crash_marks_the_run_failed_and_resume_restores_the_saved_state(algo, tmp_path):
     algorithm = get_algorithm(algo)
-    config = algorithm.preset("cpu", **TINY)
+    config = algorithm.preset("cpu", **TINY, **EXTRA.get(algo, {}))
     cfg = BaselineRunConfig(
         algo, EnvConfig("classic"), config, frames=4 * 8 * 16, seed=1, checkpoint_every=2
     )
@@ -78,7 +80,8 @@ def test_a_crash_marks_the_run_failed_and_resume_restores_the_saved_state(algo, 
     saved = read_item(ckpt, "state")
     assert update == 2 and int(restored.update_step) == 2
     got = state_dict(restored.replace(runner=None))
-    for part in ("params", "opt_state", "aux", "key"):  # aux: RND's predictor, normalisers
+    assert {"params", "opt_state", "key"} <= set(saved)
+    for part in set(saved) - {"runner"}:  # aux: RND's predictor, normalisers; PQN's batch stats
         leaves, want = jax.tree.leaves(got[part]), jax.tree.leaves(saved[part])
         assert len(leaves) == len(want)
         for a, b in zip(leaves, want):
@@ -108,7 +111,8 @@ class _Jsonl:
 def test_sigkill_then_resume(algo, tmp_path):
     out = tmp_path / algo
     flags = f"--frames {12 * 8 * 16} --num-envs 8 --hidden 16 --set num_steps=16"
-    flags += f" --set num_minibatches=2 --checkpoint-every 2 --out {out}"
+    flags += f" --set num_minibatches=2 --checkpoint-every 2 --log-every 1 --out {out}"
+    flags += "".join(f" --set {k}={v}" for k, v in EXTRA.get(algo, {}).items())
     args = [sys.executable, "-m", "scalar.cli.main", "baseline", algo, *flags.split()]
     proc = subprocess.Popen(
         args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy()

@@ -13,6 +13,7 @@ REGISTRY: dict[str, RegistryEntry] = {
     "ppo-fc": RegistryEntry("scalar.algos.ppo_fc", "baseline", "PPO, feed-forward towers (D.3.1)"),
     "ppo-rnd": RegistryEntry("scalar.algos.ppo_rnd", "baseline", "PPO-FC + an RND novelty bonus"),
     "ppo-rnn": RegistryEntry("scalar.algos.ppo_rnn", "baseline", "PPO with a GRU, on sequences"),
+    "ppo-trxl": RegistryEntry("scalar.algos.ppo_trxl", "baseline", "PPO, gated Transformer-XL"),
     "pqn": RegistryEntry("scalar.algos.pqn", "baseline", "PQN, BatchRenorm MLP Q-network"),
     "pqn-rnn": RegistryEntry("scalar.algos.pqn_rnn", "baseline", "PQN with an LSTM, Q(lambda)"),
     "scalar": RegistryEntry("scalar.algos.scalar.entry", "skills", "SCALAR (scalar train)"),
