@@ -261,3 +261,21 @@ class DelayedRecall:
 @pytest.fixture
 def delayed_recall():
     return DelayedRecall
+
+
+def recall_score(policy, num_envs: int = 256) -> float:
+    """Mean reward per episode of a saved ``policy`` (scalar.rl.algorithm.Policy) on
+    DelayedRecall, its carry threaded through every step: 1 with memory, 0.5 without."""
+    env = DelayedRecall(num_envs)
+    probe = env.reset(jax.random.PRNGKey(5))
+    carry, total = policy.init(num_envs), 0.0
+    for t in range(env.delay + 1):
+        actions, carry = policy.act(jax.random.PRNGKey(t), probe.obs, carry)
+        probe, info = env.step(jax.random.PRNGKey(100 + t), probe, actions)
+        total += float(info.reward.mean())
+    return total
+
+
+@pytest.fixture
+def recall():
+    return recall_score

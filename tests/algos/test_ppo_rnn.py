@@ -29,7 +29,7 @@ def _train(learner_type, env, updates):
     return learner, state, float(np.mean(returns[-10:]))
 
 
-def test_rnn_recalls_a_cue_that_ppo_fc_cannot(delayed_recall):
+def test_rnn_recalls_a_cue_that_ppo_fc_cannot(delayed_recall, recall):
     rnn, state, rnn_return = _train(PPORNNLearner, delayed_recall, 150)
     _, _, fc_return = _train(PPOFCLearner, delayed_recall, 150)
     assert rnn_return > 0.9, rnn_return
@@ -37,13 +37,7 @@ def test_rnn_recalls_a_cue_that_ppo_fc_cannot(delayed_recall):
     assert rnn.trace_count == 1
     # the saved policy carries the memory through evaluation too
     policy = recurrent_policy(rnn.network_config, state.params)
-    env = delayed_recall(256)
-    probe = env.reset(jax.random.PRNGKey(5))
-    carry, total = policy.init(256), 0.0
-    for t in range(env.delay + 1):
-        actions, carry = policy.act(jax.random.PRNGKey(t), probe.obs, carry)
-        probe, info = env.step(jax.random.PRNGKey(100 + t), probe, actions)
-        total += float(info.reward.mean())
+    total = recall(policy)
     assert total > 0.9
 
 

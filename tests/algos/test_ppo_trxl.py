@@ -96,7 +96,7 @@ def test_training_chunks_recompute_exactly_what_acting_computed(delayed_recall):
     assert bool(rollout.dones.any())
 
 
-def test_trxl_recalls_a_cue_and_its_policy_carries_the_memory(delayed_recall):
+def test_trxl_recalls_a_cue_and_its_policy_carries_the_memory(delayed_recall, recall):
     cfg = _config(num_envs=64, num_steps=20, num_minibatches=4, lr=2e-3, ent_coef=0.003)
     cfg = TRXLConfig(**{**cfg.to_dict(), "window_grad": 10, "gamma": 0.99})
     learner = PPOTRXLLearner(None, cfg, total_frames=64 * 20 * 120, vec=delayed_recall(64))
@@ -105,11 +105,5 @@ def test_trxl_recalls_a_cue_and_its_policy_carries_the_memory(delayed_recall):
         state, m = learner.update(state)
     assert learner.trace_count == 1
     policy = trxl_policy(learner.network_config, state.params)
-    env = delayed_recall(256)
-    probe = env.reset(jax.random.PRNGKey(5))
-    carry, total = policy.init(256), 0.0
-    for t in range(env.delay + 1):
-        actions, carry = policy.act(jax.random.PRNGKey(t), probe.obs, carry)
-        probe, info = env.step(jax.random.PRNGKey(100 + t), probe, actions)
-        total += float(info.reward.mean())
+    total = recall(policy)
     assert total > 0.9, total  # a memoryless policy gets 0.5

@@ -116,7 +116,7 @@ def test_pqn_lambda_targets_learn_the_value_of_a_constant_reward(constant_reward
     np.testing.assert_allclose(np.asarray(q.max()), 10.0, atol=0.5)
 
 
-def test_pqn_rnn_recalls_a_cue_and_its_policy_carries_the_memory(delayed_recall):
+def test_pqn_rnn_recalls_a_cue_and_its_policy_carries_the_memory(delayed_recall, recall):
     cfg = QConfig(
         num_envs=64,
         num_steps=20,
@@ -138,11 +138,5 @@ def test_pqn_rnn_recalls_a_cue_and_its_policy_carries_the_memory(delayed_recall)
         state, _ = learner.update(state)
     assert learner.trace_count == 1
     policy = recurrent_greedy_policy(learner.network_config, state.params)
-    env = delayed_recall(256)
-    probe = env.reset(jax.random.PRNGKey(5))
-    carry, total = policy.init(256), 0.0
-    for t in range(env.delay + 1):
-        actions, carry = policy.act(jax.random.PRNGKey(t), probe.obs, carry)
-        probe, info = env.step(jax.random.PRNGKey(100 + t), probe, actions)
-        total += float(info.reward.mean())
+    total = recall(policy)
     assert total > 0.9, total  # a memoryless policy gets 0.5
