@@ -97,3 +97,58 @@ def test_rundir_refuses_to_overwrite_and_unfinished_runs(tmp_path):
     (tmp_path / "bad" / "status.json").write_text("{}")
     with pytest.raises(RunDirError, match="unreadable"):
         RunDir.open(tmp_path / "bad")
+
+
+def test_one_process_owns_a_run(tmp_path):
+    run = RunDir.create(tmp_path / "run", {"algo": "ppo-fc"})
+    with pytest.raises(RunDirError, match="not empty"):
+        RunDir.create(tmp_path / "run", {"algo": "ppo-fc"})
+    other = RunDir.open(tmp_path / "run")
+    with pytest.raises(RunDirError, match="in use by another scalar process"):
+        other.acquire()
+    run.release()
+    other.acquire()  # once the owner lets go, the run can be taken over
+    other.release()
+    names = {p.name for p in (tmp_path / "run").iterdir()}
+    assert names == {"config.json", "status.json", ".lock"}  # no stray temp files
+
+
+def test_a_dead_owner_frees_the_run_and_a_live_one_keeps_it(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "run"
+    code = (
+        "import sys, time\n"
+        "from scalar.experiments.rundir import RunDir\n"
+        f"RunDir.create({str(path)!r}, {{'algo': 'ppo-fc'}})\n"
+        "print('owned', flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "owned"
+        with pytest.raises(RunDirError, match=rf"pid {proc.pid}"):
+            RunDir.open(path).acquire()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    deadline = time.time() + 10
+    while True:  # the kernel drops the lock with the process
+        try:
+            RunDir.open(path).acquire().release()
+            break
+        except RunDirError:
+            assert time.time() < deadline
+            time.sleep(0.05)
+
+
+def test_an_empty_directory_or_a_stale_lock_is_a_fresh_run(tmp_path):
+    (tmp_path / "a").mkdir()
+    RunDir.create(tmp_path / "a", {"algo": "x"}).release()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / ".lock").write_text("123")
+    RunDir.create(tmp_path / "b", {"algo": "x"}).release()
+    assert json.loads((tmp_path / "b" / "status.json").read_text())["state"] == "running"

@@ -129,6 +129,7 @@ def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> N
     finally:
         for sink in sinks:
             sink.close()
+        run.release()
     console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
 
 

@@ -11,42 +11,104 @@ Layout::
       eval.json        written by ``scalar eval``
 
 A run counts as finished only once status.json says so; that is written last.
+
+One process owns a run at a time: ``create`` and ``acquire`` take an exclusive lock
+on ``RUN_DIR/.lock`` (``flock``), which the kernel drops when the owner exits, however
+it exits, so a run whose process died can be resumed and a live one cannot.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
-from dataclasses import dataclass
+import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+LOCK_NAME = ".lock"
 
 
 class RunDirError(RuntimeError):
     """A run directory that cannot be created or read."""
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """``text`` into ``path`` through a temporary file of a unique name, renamed into place."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=False))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False))
+
+
+def _holds_anything(path: Path) -> bool:
+    return any(p.name != LOCK_NAME for p in path.iterdir())
 
 
 @dataclass
 class RunDir:
     path: Path
+    _lock: int | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def create(cls, path: str | Path, config: dict) -> RunDir:
-        """Start a new run; refuses a directory that already holds anything."""
+        """Start a new run, owned by this process; refuses a directory that already holds
+        anything (also when another process creates a run there at the same moment)."""
         path = Path(path)
-        if path.exists() and (not path.is_dir() or any(path.iterdir())):
-            raise RunDirError(f"{path} already exists and is not empty; choose another --out")
-        path.mkdir(parents=True, exist_ok=True)
+        taken = RunDirError(f"{path} already exists and is not empty; choose another --out")
+        if path.exists() and (not path.is_dir() or _holds_anything(path)):
+            raise taken
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunDirError(f"{path}: cannot create the run directory ({err.strerror})") from None
         run = cls(path)
+        try:
+            run.acquire()
+        except RunDirError:
+            raise taken from None
+        if _holds_anything(path):  # another process got here first, then let go
+            run.release()
+            raise taken
         write_json_atomic(path / "config.json", config)
         run.set_status("running")
         return run
+
+    def acquire(self) -> RunDir:
+        """Make this process the run's only writer; RunDirError if another one is."""
+        if self._lock is not None:
+            return self
+        lock = self.path / LOCK_NAME
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise RunDirError(f"{self.path}: cannot lock the run ({err.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            owner = os.read(fd, 32).decode(errors="replace").strip()
+            os.close(fd)
+            who = f" (pid {owner})" if owner.isdigit() else ""
+            raise RunDirError(f"{self.path} is in use by another scalar process{who}") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._lock = fd
+        return self
+
+    def release(self) -> None:
+        """Give up ownership (also done by the kernel when the process exits)."""
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
     @classmethod
     def open(cls, path: str | Path) -> RunDir:
@@ -131,9 +193,7 @@ class RunDir:
         file = self.path / "metrics.jsonl"
         if not file.is_file():
             return
-        tmp = file.with_name(f".{file.name}.tmp")
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        os.replace(tmp, file)
+        write_text_atomic(file, "".join(json.dumps(r) + "\n" for r in kept))
 
     def append_metrics(self, record: dict) -> None:
         with open(self.path / "metrics.jsonl", "a") as fh:
