@@ -132,3 +132,16 @@ def test_history_lists_each_corrected_count(tmp_path):
     assert "lambda n: 2" in result.output and "success, 10 executions" in result.output
     result = runner.invoke(app, ["history", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "not a run directory" in result.output
+
+
+def test_resume_refuses_a_run_another_process_owns(tmp_path):
+    from scalar.experiments.rundir import RunDir
+
+    owner = RunDir.create(tmp_path / "live", {"algo": "ppo-fc"})
+    try:
+        result = runner.invoke(app, ["resume", str(tmp_path / "live")])
+        assert result.exit_code == 2, result.output
+        assert "in use by another scalar process" in result.output
+        assert len([line for line in result.output.splitlines() if line.strip()]) == 1
+    finally:
+        owner.release()

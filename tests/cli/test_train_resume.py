@@ -34,7 +34,16 @@ def _records(run: Path) -> list[dict]:
     return json.loads(file.read_text())["records"] if file.is_file() else []
 
 
-def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
+TINY_TRXL = [
+    "--backbone",
+    "trxl",
+    *("--set", "embed=16", "--set", "num_heads=2", "--set", "memory_len=16"),
+    *("--set", "window_grad=32", "--set", "num_minibatches=2"),
+]
+
+
+@pytest.mark.parametrize("backbone", [[], TINY_TRXL], ids=["fc", "trxl"])
+def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     run = tmp_path / "run"
     args = [
         "train",
@@ -48,6 +57,7 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
         "--out",
         str(run),
         *TINY,
+        *backbone,
     ]
     proc = _scalar(*args)
     deadline = time.time() + 300
@@ -74,6 +84,7 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads((run / "eval.json").read_text())
     assert report["goal"] == "make_wood_pickaxe" and len(report["step_success"]) == 3
+    assert report["policy"] == ("scalar-trxl" if backbone else "scalar")
     assert set(report["goal_success"]) == {"rate", "se"}
 
 
@@ -85,6 +96,16 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path):
         (["train", "--goal", "place_table", "--reset-prob", "1.5"], "--reset-prob"),
         (["train", "--goal", "place_table", "--frames-per-skill", "0"], "--frames-per-skill"),
         (["train", "--goal", "place_table", "--shared-layers", "4"], "--shared-layers"),
+        (["train", "--goal", "place_table", "--backbone", "rnn"], "--backbone"),
+        (
+            ["train", "--goal", "place_table", "--backbone", "trxl", "--shared-layers", "1"],
+            "--shared-layers",
+        ),
+        (
+            ["train", "--goal", "place_table", "--backbone", "trxl", "--set", "window_grad=7"],
+            "window_grad",
+        ),
+        (["train", "--goal", "place_table", "--set", "nope=1"], "has no field"),
         (["train", "--goal", "place_table", "--env", "minecraft"], "unknown env"),
         (["resume", "/no/such/run"], "cannot resume"),
         (["train", "--goal", "place_table", "--llm", "gpt4"], "openai:MODEL"),

@@ -15,10 +15,19 @@ CORE = [
     "scalar.algos.ppo_fc",
     "scalar.algos.ppo_rnd",
     "scalar.algos.ppo_rnn",
+    "scalar.algos.ppo_trxl",
+    "scalar.algos.pqn",
+    "scalar.algos.pqn_rnn",
+    "scalar.rl.transformer_xl",
+    "scalar.rl.q_learning",
+    "scalar.rl.q_skeleton",
+    "scalar.rl.batch_renorm",
     "scalar.algos.scalar.learner",
     "scalar.algos.scalar.moe",
     "scalar.algos.scalar.chain",
     "scalar.algos.scalar.record",
+    "scalar.algos.scalar.network",
+    "scalar.algos.scalar.trxl",
 ]
 HOST = ("scalar.llm", "scalar.planner", "scalar.cli")
 

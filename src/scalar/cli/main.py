@@ -33,6 +33,8 @@ def _scalar_config(
     seed,
     analysis,
     llm,
+    backbone="fc",
+    settings=(),
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -49,17 +51,35 @@ def _scalar_config(
         fail(f"--reset-prob must be in [0, 1], got {reset_prob}")
     if not 0.0 < graduate_at <= 1.0:
         fail(f"--graduate-at must be in (0, 1], got {graduate_at}")
+    if backbone not in ("fc", "trxl"):
+        fail(f"--backbone must be fc or trxl, got {backbone!r}")
+    if shared_layers is None:
+        shared_layers = 1 if backbone == "fc" else 0
+    if backbone == "trxl" and shared_layers != 0:
+        fail("--shared-layers: SCALAR-TRXL shares the whole transformer (only 0 applies)")
     if not 0 <= shared_layers <= 3:
         fail(f"--shared-layers must be in 0..3, got {shared_layers}")
     if kb is not None and not kb.is_file():
         fail(f"--kb {kb}: no such file")
     try:
-        ppo = get_algorithm("scalar").preset(preset, num_envs=num_envs, hidden=hidden)
+        from scalar.rl.algorithm import parse_setting
+
+        # SCALAR-TRXL: PPO-TRXL's values and transformer, experts of two layers
+        algorithm = get_algorithm("ppo-trxl" if backbone == "trxl" else "scalar")
+        overrides = dict(parse_setting(algorithm.config_type, s) for s in settings)
+        ppo = algorithm.preset(preset, num_envs=num_envs, hidden=hidden, **overrides)
+        if backbone == "trxl":
+            from scalar.algos.ppo_trxl import check_trxl
+
+            check_trxl(ppo)
+            scalar = ScalarConfig(shared_layers=0, depth=2, backbone="trxl")
+        else:
+            scalar = ScalarConfig(shared_layers=shared_layers)
         derive(ppo, frames_per_skill)
         cfg = TrainRunConfig(
             EnvConfig(name=env),
             ppo,
-            ScalarConfig(shared_layers=shared_layers),
+            scalar,
             goal,
             str(kb.absolute()) if kb else None,
             frames_per_skill,
@@ -84,11 +104,21 @@ def _scalar_config(
     return cfg
 
 
+def _progress_of(run) -> dict:
+    """What status.json says about progress (frames, skills), kept when the state changes."""
+    try:
+        status = run.status
+    except Exception:  # noqa: BLE001 - an unreadable status has nothing to keep
+        return {}
+    return {k: status[k] for k in ("frames", "skills_done") if k in status}
+
+
 def _run_curriculum(cfg, run) -> None:
     from scalar import jaxcache
     from scalar.algos.scalar.curriculum import train_scalar
     from scalar.cli.progress import CurriculumView
     from scalar.experiments.sinks import JsonlSink, TensorBoardSink
+    from scalar.rl.checkpoint import CheckpointError
 
     jaxcache.enable()
     sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
@@ -98,12 +128,19 @@ def _run_curriculum(cfg, run) -> None:
         with CurriculumView(console) as view:
             library = train_scalar(cfg, run, sinks, view.update)
     except KeyboardInterrupt:
-        run.set_status("interrupted")
+        run.set_status("interrupted", **_progress_of(run))
         console.print(f"interrupted; resume with: scalar resume {run.path}")
         raise typer.Exit(130) from None
+    except (CheckpointError, ValueError) as err:  # an unreadable or mismatched library
+        run.set_status("failed", error=str(err).splitlines()[0], **_progress_of(run))
+        fail(f"{run.path}: {str(err).splitlines()[0]}")
+    except Exception as err:
+        run.set_status("failed", error=f"{type(err).__name__}: {err}", **_progress_of(run))
+        raise
     finally:
         for sink in sinks:
             sink.close()
+        run.release()
     for r in library.records:
         console.print(
             f"  {r.skill}({r.n}): {r.frames:,} frames, {r.wall_time_s:.0f}s, success "
@@ -142,9 +179,17 @@ def train_cmd(
     frames_per_skill: int = typer.Option(2_000_000, help="Frame budget per skill (paper: 1e8)."),
     reset_prob: float = typer.Option(0.9, help="Frontier Checkpointing restore probability."),
     graduate_at: float = typer.Option(0.3, help="Success rate at which a skill graduates."),
-    shared_layers: int = typer.Option(1, help="Hidden layers shared by all skills (0-3)."),
+    backbone: str = typer.Option(
+        "fc", help="fc (SCALAR-FC) or trxl (SCALAR-TRXL: a shared Transformer-XL)."
+    ),
+    shared_layers: int | None = typer.Option(
+        None, help="Hidden layers shared by all skills (0-3; default 1 for fc, 0 for trxl)."
+    ),
     num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
     hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
+    overrides: list[str] = typer.Option(
+        [], "--set", help="Override a PPO (or TRXL) config field, KEY=VALUE (repeatable)."
+    ),
     seed: int = typer.Option(0, help="Random seed."),
     out: Path | None = typer.Option(None, help="Run directory (must not exist or be empty)."),
     analysis: bool = typer.Option(
@@ -180,6 +225,8 @@ def train_cmd(
         seed,
         AnalysisConfig(enabled=analysis, k=analysis_k),
         settings,
+        backbone,
+        tuple(overrides),
     )
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())
@@ -202,6 +249,7 @@ def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted run.")) 
         kind = entry(run.algo).kind
         if run.status.get("state") == "finished":
             fail(f"{run_dir} is already finished")
+        run.acquire()  # a live run (another process) is refused; a dead one resumes
         RESUME[kind](run, config)
     except (RunDirError, UnknownAlgorithmError) as err:
         fail(f"{run_dir}: cannot resume ({err})")
@@ -213,6 +261,7 @@ def _resume_baseline(run, config: dict) -> None:
     try:
         cfg = BaselineRunConfig.from_dict(config)
     except ValueError as err:
+        run.release()
         fail(f"{run.path}: cannot resume ({err})")
     from scalar.cli.runs_cli import _run_baseline
 
@@ -225,6 +274,7 @@ def _resume_scalar(run, config: dict) -> None:
     try:
         cfg = TrainRunConfig.from_dict(config)
     except (KeyError, TypeError, ValueError) as err:
+        run.release()
         fail(f"{run.path}: cannot resume ({err})")
     _run_curriculum(cfg, run)
 
@@ -255,7 +305,11 @@ def analyze_cmd(
         if not (run.path / "library" / "meta.json").is_file():
             fail(f"{run_dir} has no skill library yet")
         jaxcache.enable()
-        revisions = analyze_run(run, rounds=rounds, seed=seed)
+        run.acquire()  # analysis rewrites the library: not while the run trains
+        try:
+            revisions = analyze_run(run, rounds=rounds, seed=seed)
+        finally:
+            run.release()
     except (RunDirError, ValueError, LLMError) as err:
         fail(str(err).splitlines()[0])
     if not revisions:

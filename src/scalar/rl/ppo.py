@@ -74,15 +74,27 @@ def ppo_loss(
     clip_eps: float,
     vf_coef: float,
     ent_coef: float,
+    mask: jnp.ndarray | None = None,
 ) -> tuple[jnp.ndarray, LossInfo]:
     """Clipped PPO objective with a clipped value loss and an entropy bonus.
 
     Advantages are normalised over the minibatch. ``values`` and the batch's value
     fields may carry a trailing axis of several value streams (RND's extrinsic and
-    intrinsic); their clipped losses are summed.
+    intrinsic); their clipped losses are summed. ``mask`` (B,) leaves samples out of
+    every term (and of the normalisation); None keeps them all.
     """
-    mean = jnp.mean
-    adv = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
+    if mask is None:
+        mean = jnp.mean
+        adv = (batch.advantages - batch.advantages.mean()) / (batch.advantages.std() + 1e-8)
+    else:
+        weight = mask.astype(jnp.float32)
+        total_weight = jnp.maximum(weight.sum(), 1.0)
+
+        def mean(x):
+            return (x * weight).sum() / total_weight
+
+        centred = batch.advantages - mean(batch.advantages)
+        adv = centred / (jnp.sqrt(mean(centred**2)) + 1e-8)
 
     log_prob = categorical_log_prob(logits, batch.actions)
     log_ratio = log_prob - batch.log_probs
@@ -94,7 +106,7 @@ def ppo_loss(
     v_loss = jnp.maximum((values - batch.targets) ** 2, (v_clipped - batch.targets) ** 2)
     if v_loss.ndim > adv.ndim:  # several value streams: their losses add
         v_loss = v_loss.sum(-1)
-    value_loss = 0.5 * v_loss.mean()
+    value_loss = 0.5 * mean(v_loss)
 
     entropy = mean(categorical_entropy(logits))
     total = policy_loss + vf_coef * value_loss - ent_coef * entropy

@@ -130,19 +130,20 @@ class RelativeAttention(nn.Module):
         """(B, K, E) normalised inputs -> keys, values (B, K, H, d)."""
         return self.key_proj(normed), self.value_proj(normed)
 
-    def __call__(self, normed, mem_keys, mem_values, visible, distances):
-        # normed (B, G, E); mem_* (B, M, H, d); visible (B, G, M + G); distances (G, M + G)
+    def __call__(self, normed, mem_keys, mem_values, visible, distances, num_pos):
+        # normed (B, G, E); mem_* (B, K - G, H, d); visible (B, G, K);
+        # distances (G, K), or (B, G, K) when each env has its own layout
         q = self.query_proj(normed)
         k_new, v_new = self.keys_values(normed)
         k = jnp.concatenate([mem_keys, k_new], axis=1)
         v = jnp.concatenate([mem_values, v_new], axis=1)
-        num_pos = distances.shape[1]
         r = self.position_proj(sinusoid(jnp.arange(num_pos, dtype=jnp.float32), self.embed))
         content = jnp.einsum("bghd,bkhd->bhgk", q + self.u_bias, k)
         by_distance = jnp.einsum("bghd,phd->bhgp", q + self.v_bias, r)  # (B, H, G, P)
         index = jnp.clip(distances, 0, num_pos - 1)
+        index = index[:, None] if index.ndim == 3 else index[None, None]
         position = jnp.take_along_axis(
-            by_distance, jnp.broadcast_to(index, by_distance.shape[:2] + index.shape), axis=-1
+            by_distance, jnp.broadcast_to(index, by_distance.shape[:3] + index.shape[-1:]), axis=-1
         )
         scores = (content + position) / np.sqrt(q.shape[-1])
         scores = jnp.where(visible[:, None], scores, jnp.finfo(scores.dtype).min)
@@ -187,10 +188,10 @@ class GatedLayer(nn.Module):
         """Keys and values of cached inputs (B, M, E)."""
         return self.attention.keys_values(self.attention_norm(cached))
 
-    def __call__(self, x, mem_keys, mem_values, visible, distances):
+    def __call__(self, x, mem_keys, mem_values, visible, distances, num_pos):
         # x (B, G, E) this chunk's inputs
         attended, k, v = self.attention(
-            self.attention_norm(x), mem_keys, mem_values, visible, distances
+            self.attention_norm(x), mem_keys, mem_values, visible, distances, num_pos
         )
         y = self.attention_gate(x, nn.relu(attended))
         f = self.ffn_out(nn.gelu(self.ffn_in(self.ffn_norm(y))))
@@ -201,7 +202,9 @@ class TransformerXL(nn.Module):
     """(obs (B, G, D), mem keys/values (B, M, L, H, d), count (B, G)) -> (out (B, G, E), StepOutput).
 
     ``count[b, i]`` is how many of the steps before query i belong to its episode
-    (at most M).
+    (at most M). ``window`` = (visible (B, G, K), distances (B, G, K)) replaces the
+    layout that ``count`` implies, for a memory of K - G keys laid out otherwise
+    (:func:`restore_windows`); distances past M + G - 1 must be invisible.
     """
 
     cfg: TransformerXLConfig
@@ -218,17 +221,19 @@ class TransformerXL(nn.Module):
         kvs = [layer.memory_kv(cache[:, :, i]) for i, layer in enumerate(self.layers)]
         return jnp.stack([k for k, _ in kvs], axis=2), jnp.stack([v for _, v in kvs], axis=2)
 
-    def __call__(self, obs, mem_keys, mem_values, count):
+    def __call__(self, obs, mem_keys, mem_values, count, window=None):
         chunk = obs.shape[1]
-        distances = chunk_distances(self.cfg.memory_len, chunk)
-        visible = (distances[None] >= 0) & (distances[None] <= count[:, :, None])
+        num_pos = self.cfg.memory_len + chunk
+        if window is None:
+            distances = jnp.asarray(chunk_distances(self.cfg.memory_len, chunk))
+            visible = (distances[None] >= 0) & (distances[None] <= count[:, :, None])
+        else:
+            visible, distances = window
         x = self.embed(obs)
         inputs, keys, values = [], [], []
         for i, layer in enumerate(self.layers):
             inputs.append(x)
-            x, k, v = layer(
-                x, mem_keys[:, :, i], mem_values[:, :, i], visible, jnp.asarray(distances)
-            )
+            x, k, v = layer(x, mem_keys[:, :, i], mem_values[:, :, i], visible, distances, num_pos)
             keys.append(k)
             values.append(v)
         stack = lambda xs: jnp.stack(xs, axis=2)  # noqa: E731
@@ -252,3 +257,42 @@ def chunk_caches(start: jnp.ndarray, inputs: jnp.ndarray, chunk: int) -> jnp.nda
     history = jnp.concatenate([start, inputs], axis=1)  # (N, M + T, L, E)
     starts = np.arange(inputs.shape[1] // chunk) * chunk
     return jnp.stack([history[:, s : s + memory_len] for s in starts])
+
+
+def restore_windows(count, restart, chunk: int, memory_len: int):
+    """Attention layouts for training chunks of a rollout in which memories were restored.
+
+    ``count`` (N, T) is each step's episode window at acting time and ``restart``
+    (N, T) marks the first step after a restored memory (a frontier's). Chunk c's keys
+    are laid out as [restored memory (M)] + [the M steps before the chunk] + [the
+    chunk's G steps], the restored memory being the one in use at the chunk's end.
+    A step after a restart at r sees the restored memory's entries (the most recent at
+    distance t - r + 1) and the rollout's steps from r on; the steps before r belong
+    to an earlier episode. A step with no restart before it in the rollout sees the
+    plain layout (count alone).
+
+    Returns (visible (C, N, G, 2M + G), distances (C, N, G, 2M + G)).
+    """
+    n, t = count.shape
+    m, g = memory_len, chunk
+    steps = jnp.arange(t)
+    last = jax.lax.cummax(jnp.where(restart, steps[None], -1), axis=1)  # (N, T)
+    split = lambda x: jnp.swapaxes(x.reshape(n, t // g, g), 0, 1)  # noqa: E731 (C, N, G)
+    count, last, now = split(count), split(last), split(jnp.broadcast_to(steps, (n, t)))
+    start = now[..., :1]  # (C, N, 1) first step of each chunk
+    q = now[..., None]  # (C, N, G, 1) global step of each query
+    r, n_vis = last[..., None], count[..., None]
+    pos = jnp.arange(m)
+    # restored memory: entry p was (M - p) steps before the restart
+    d_restored = jnp.broadcast_to(q - r + (m - pos), q.shape[:3] + (m,))
+    v_restored = (r >= 0) & (d_restored <= n_vis)
+    # the M steps before the chunk, then the chunk's own steps: global steps k
+    k = jnp.concatenate(
+        [jnp.broadcast_to(start - m + pos, start.shape[:2] + (m,)), start + jnp.arange(g)],
+        axis=-1,
+    )[:, :, None]  # (C, N, 1, M + G)
+    d_rollout = jnp.broadcast_to(q - k, q.shape[:3] + (m + g,))
+    v_rollout = (d_rollout >= 0) & (d_rollout <= n_vis) & ((r < 0) | (k >= r))
+    visible = jnp.concatenate([v_restored, v_rollout], axis=-1)
+    distances = jnp.concatenate([d_restored, d_rollout], axis=-1)
+    return visible, distances

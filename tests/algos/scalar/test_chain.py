@@ -1,26 +1,18 @@
 """Skill-chain env: pointer advance, target success, Frontier Checkpointing."""
 
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scalar_tasks import pickaxe_task
 
-from scalar.algos.scalar.chain import ChainEnv, PlanArrays
+from scalar.algos.scalar.chain import ChainEnv
 from scalar.envs.vec import VecEnv
-from scalar.skills import load_kb
-from scalar.skills.compile import compile_skills, skill_index
-
-TRUE_KB = Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.json"
 
 
 @pytest.fixture(scope="module")
 def chain(classic_env):
-    kb = load_kb(TRUE_KB)
-    table = compile_skills(kb.skills, classic_env.registry, max_skills=32)
-    ids = skill_index(kb.skills)
-    plan = PlanArrays.build([(ids["Collect Wood"], 2), (ids["Make Wood Pickaxe"], 1)], 4)
+    table, plan = pickaxe_task(classic_env, max_skills=32, max_plan=4)
     env = ChainEnv(VecEnv(classic_env, num_envs=4, reset_ratio=2), max_plan=4)
     return env, table, plan, jax.jit(env.reset), jax.jit(env.step)
 

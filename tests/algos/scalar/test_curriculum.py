@@ -5,9 +5,12 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import pytest
 
+from scalar.algos.ppo_trxl import TRXLConfig
 from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
+from scalar.algos.scalar.library import load_library
 from scalar.algos.scalar.moe import MoEConfig, init_moe, reset_expert
 from scalar.algos.scalar.review import AnalysisConfig
 from scalar.analysis.revision import Revision
@@ -56,14 +59,23 @@ class RefineOnce:
         return None
 
 
-def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path):
-    ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
+TINY = {"num_envs": 8, "num_steps": 16, "num_minibatches": 2, "hidden": 16, "update_epochs": 1}
+TRXL = {"embed": 16, "num_heads": 2, "memory_len": 8, "window_grad": 8}
+NETWORKS = {
+    "fc": (PPOConfig(**TINY), {}),
+    "trxl": (TRXLConfig(**TINY, **TRXL), {"depth": 2, "shared_layers": 0, "backbone": "trxl"}),
+}
+
+
+@pytest.mark.parametrize("network", ["fc", "trxl"])
+def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path, network):
+    ppo, scalar = NETWORKS[network]
     # never graduates and always gets failure analysis: a review per skill, whatever happens
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     cfg = TrainRunConfig(
         EnvConfig("classic"),
         ppo,
-        ScalarConfig(max_skills=24, max_plan=4),
+        ScalarConfig(max_skills=24, max_plan=4, **scalar),
         goal="place_table",
         kb_path=TRUE_KB,
         frames_per_skill=8 * 16 * 3,
@@ -89,3 +101,7 @@ def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path):
     wood = next(s for s in saved["kb"]["skills"] if s["skill_name"] == "Collect Wood")
     assert wood["description"].endswith("(refined)")
     assert run.status["state"] == "finished" and run.status["compilations"] == 1
+    if network == "trxl":  # the library rebuilds SCALAR-TRXL, and resumes as one
+        reloaded = load_library(run.path / "library")
+        assert reloaded.backbone.kind == "trxl" and set(reloaded.params) == {"backbone", "heads"}
+        assert TrainRunConfig.from_dict(run.config).ppo == ppo

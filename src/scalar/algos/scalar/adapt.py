@@ -14,8 +14,7 @@ from dataclasses import replace
 import jax
 
 from scalar.algos.scalar.chain import PlanArrays
-from scalar.algos.scalar.curriculum import TrainRunConfig
-from scalar.algos.scalar.learner import ScalarLearner
+from scalar.algos.scalar.curriculum import TrainRunConfig, make_learner
 from scalar.algos.scalar.library import load_library, save_library
 from scalar.algos.scalar.review import TrajectoryAnalysis, replace_skill
 from scalar.algos.scalar.run_analyst import build_analyst
@@ -40,7 +39,7 @@ def analyze_run(
     env = CraftaxEnv(cfg.env)
     analyst = analyst or build_analyst(cfg.llm, True, env.registry, run.path)
     scalar = replace(cfg.scalar, max_active=library.moe.max_active)  # routing as trained
-    learner = ScalarLearner(env, cfg.ppo, scalar, cfg.frames_per_skill)
+    learner = make_learner(env, cfg.ppo, scalar, cfg.frames_per_skill, reset_prob=0.0)
     steps = []
     for step in make_plan(kb, cfg.goal).steps:  # the trained prefix of the goal plan
         if step.skill not in library.trained:

@@ -11,6 +11,10 @@ target's preconditions hold), the env saves that state. When an episode ends, th
 env restores its saved frontier with probability ``reset_prob``, otherwise it
 starts a fresh world through optimistic resets.
 
+An agent with memory (a recurrent state, a transformer's cache) passes that memory
+as ``agent`` (any pytree of (N, ...) arrays): it is saved beside the env state and
+``ChainInfo.restored_now`` tells the agent which envs to give the saved memory back.
+
 The skill table and the plan are data (traced), so changing either never recompiles.
 """
 
@@ -56,6 +60,7 @@ class Frontier:
     obs: jnp.ndarray  # (N, obs_dim)
     z: jnp.ndarray  # (N, D)
     valid: jnp.ndarray  # (N,) bool
+    agent: Any = ()  # the agent's memory at the saved state (leaves (N, ...)), or ()
 
 
 @struct.dataclass
@@ -75,6 +80,8 @@ class ChainInfo(NamedTuple):
     on_target: jnp.ndarray  # the target skill acted
     success: jnp.ndarray  # the target skill succeeded this step
     reached_end: jnp.ndarray  # an episode that had reached the target ended
+    restored_now: jnp.ndarray  # the env now continues from its saved frontier
+    saved: jnp.ndarray  # the env saved its frontier this step
     step_done: jnp.ndarray  # (N, P) plan step completed this step
     step_failed: jnp.ndarray  # (N, P) episode ended while this plan step was active
     episode_return: jnp.ndarray
@@ -112,7 +119,10 @@ class ChainEnv:
     def _pointers(self, table, plan, z, start):
         return jax.vmap(lambda zi, si: first_open_step(table, plan, zi, si))(z, start)
 
-    def reset(self, key: jax.Array, table: SkillTable, plan: PlanArrays) -> ChainState:
+    def reset(
+        self, key: jax.Array, table: SkillTable, plan: PlanArrays, agent: Any = ()
+    ) -> ChainState:
+        """Fresh worlds; ``agent`` is the agent's fresh memory (the frontier's template)."""
         vstate = self.vec.reset(key)
         n = self.num_envs
         zeros = jnp.zeros((n,), jnp.int32)
@@ -120,7 +130,7 @@ class ChainEnv:
             vec=vstate,
             pointer=self._pointers(table, plan, vstate.z, zeros),
             restored=jnp.zeros((n,), bool),
-            frontier=Frontier(vstate.env_state, vstate.obs, vstate.z, jnp.zeros((n,), bool)),
+            frontier=Frontier(vstate.env_state, vstate.obs, vstate.z, jnp.zeros((n,), bool), agent),
         )
 
     def restart(
@@ -132,8 +142,8 @@ class ChainEnv:
         Recordings start here, so every execution they hold has a known start.
         """
         reset_key, coin_key = jax.random.split(key)
-        fresh = self.reset(reset_key, table, plan)
         front = state.frontier
+        fresh = self.reset(reset_key, table, plan, front.agent)
         restore = front.valid & (jax.random.uniform(coin_key, (self.num_envs,)) < reset_prob)
         vec = fresh.vec.replace(
             env_state=jax.tree.map(
@@ -163,9 +173,10 @@ class ChainEnv:
         table: SkillTable,
         plan: PlanArrays,
         reset_prob: jnp.ndarray,
+        agent: Any = (),
     ):
         """One step of every env; returns (ChainState, ChainInfo)."""
-        new_state, info, _ = self.step_observed(key, state, actions, table, plan, reset_prob)
+        new_state, info, _ = self.step_observed(key, state, actions, table, plan, reset_prob, agent)
         return new_state, info
 
     def step_observed(
@@ -176,10 +187,13 @@ class ChainEnv:
         table: SkillTable,
         plan: PlanArrays,
         reset_prob: jnp.ndarray,
+        agent: Any = (),
     ):
         """``step``, also returning z after the step and before any reset: (N, D).
 
         Trajectory recording needs it: the z of a finished episode's last step.
+        ``agent`` is the agent's memory after this step (before any episode reset);
+        where the frontier is reached it is saved with the env state.
         """
         step_key, pool_key, coin_key = jax.random.split(key, 3)
         target = plan.target_index
@@ -200,7 +214,7 @@ class ChainEnv:
         frontier = replace_rows(
             reached,
             state.frontier,
-            Frontier(out.env_state, out.seen.obs, out.seen.z, jnp.ones_like(reached)),
+            Frontier(out.env_state, out.seen.obs, out.seen.z, jnp.ones_like(reached), agent),
             self.vec.num_resets,
         )
         # Episode ends: restore the frontier with probability reset_prob, else a fresh world.
@@ -222,6 +236,8 @@ class ChainEnv:
             on_target=ptr == target,
             success=success,
             reached_end=done & (ptr == target),
+            restored_now=restore,
+            saved=reached,
             step_done=onehot & finished_step[:, None],
             step_failed=onehot & (done & ~finished_step)[:, None],
             episode_return=vinfo.episode_return,

@@ -13,12 +13,14 @@ from dataclasses import asdict, dataclass, field, replace
 import jax
 import numpy as np
 
+from scalar.algos.ppo_trxl import TRXLConfig
 from scalar.algos.scalar.chain import PlanArrays
 from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
 from scalar.algos.scalar.library import Library, SkillRecord, load_library, save_library
-from scalar.algos.scalar.moe import init_moe, reset_expert
+from scalar.algos.scalar.network import BackboneConfig
 from scalar.algos.scalar.review import AnalysisConfig, TrajectoryAnalysis, replace_skill
 from scalar.algos.scalar.run_analyst import LLMSettings, build_analyst
+from scalar.algos.scalar.trxl import ScalarTRXLLearner
 from scalar.analysis.revision import Analyst
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.experiments.rundir import RunDir
@@ -60,10 +62,12 @@ class TrainRunConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainRunConfig:
+        scalar = ScalarConfig(**d["scalar"])
+        ppo_type = TRXLConfig if scalar.backbone == "trxl" else PPOConfig
         return cls(
             env=EnvConfig(**d["env"]),
-            ppo=PPOConfig(**d["ppo"]),
-            scalar=ScalarConfig(**d["scalar"]),
+            ppo=ppo_type(**d["ppo"]),
+            scalar=scalar,
             analysis=AnalysisConfig(**d.get("analysis", {})),
             llm=LLMSettings(**d.get("llm", {})),
             **{
@@ -82,6 +86,19 @@ class TrainRunConfig:
                 if k in d
             },
         )
+
+
+def make_learner(env, ppo: PPOConfig, scalar: ScalarConfig, frames_per_skill: int, reset_prob):
+    """SCALAR-FC's or SCALAR-TRXL's learner, as ``scalar.backbone`` says. SCALAR-TRXL
+    saves memories with frontiers whenever restores can happen (``reset_prob`` > 0)."""
+    if scalar.backbone == "trxl":
+        return ScalarTRXLLearner(env, ppo, scalar, frames_per_skill, memory_restores=reset_prob > 0)
+    return ScalarLearner(env, ppo, scalar, frames_per_skill)
+
+
+def backbone_of(learner) -> BackboneConfig | None:
+    """What the library records about the network before the experts (None: FC)."""
+    return getattr(learner.net, "backbone", None)
 
 
 def load_run_kb(cfg: TrainRunConfig) -> KnowledgeBase:
@@ -155,11 +172,15 @@ def train_scalar(
     lib_path = run.path / "library"
     library = load_library(lib_path) if lib_path.exists() else None
     kb = parse_kb(library.kb) if library else load_run_kb(cfg)
-    learner = ScalarLearner(
-        env, cfg.ppo, routing_bound(cfg.scalar, kb, cfg.goal), cfg.frames_per_skill
+    learner = make_learner(
+        env, cfg.ppo, routing_bound(cfg.scalar, kb, cfg.goal), cfg.frames_per_skill, cfg.reset_prob
     )
     if library is None:
-        library = Library(learner.network_config, kb.model_dump(mode="json"))
+        library = Library(
+            learner.network_config, kb.model_dump(mode="json"), backbone=backbone_of(learner)
+        )
+    elif library.backbone != backbone_of(learner):
+        raise ValueError(f"{lib_path}: its network is not the one this run's config describes")
     analysis = TrajectoryAnalysis(learner, analyst, registry, cfg.analysis, run, cfg.goal)
     table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
     ids = skill_index(kb.skills)
@@ -221,8 +242,8 @@ def train_scalar(
                 runs[target.skill] = _SkillRun()
                 # discard the partly trained policy: fresh expert, same shapes (no recompile)
                 key, sub = jax.random.split(key)
-                fresh = init_moe(sub, learner.network_config)
-                state = state.replace(params=reset_expert(state.params, fresh, ids[target.skill]))
+                params = learner.net.reset_expert(state.params, sub, ids[target.skill])
+                state = state.replace(params=params)
             library.kb = kb.model_dump(mode="json")
             table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
             save_library(lib_path, library)
@@ -276,7 +297,8 @@ def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
     per_step_fail = np.asarray(metrics["step_failed"])[: len(steps)]
     tried = per_step_done + per_step_fail
     now = time.perf_counter()
-    return {
+    memory = {k: float(metrics[k]) for k in ("memory_restores", "masked_frac") if k in metrics}
+    return memory | {
         "skill": skill,
         "plan": [f"{s.skill}({s.n})" for s in steps],
         "frames": total,

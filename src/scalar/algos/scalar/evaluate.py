@@ -16,7 +16,7 @@ import numpy as np
 
 from scalar.algos.scalar.chain import ChainEnv, PlanArrays
 from scalar.algos.scalar.library import Library
-from scalar.algos.scalar.moe import apply_moe
+from scalar.algos.scalar.network import make_skill_net
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.envs.vec import VecEnv
 from scalar.experiments.evaluate import rate_with_se, run_chunks
@@ -43,16 +43,17 @@ def evaluate_scalar(
     table = compile_skills(kb.skills, env.registry, max_skills=library.moe.max_skills)
     plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], max_plan)
     chain = ChainEnv(VecEnv(env, episodes), max_plan)
-    params, moe = library.params, library.moe
+    params, net = library.params, make_skill_net(library.moe, library.backbone)
     cap = max_steps or env.max_timesteps
 
     def one(carry, key):
-        state, alive, max_ptr, success, length, ach = carry
+        (state, memory), alive, max_ptr, success, length, ach = carry
         act_key, step_key = jax.random.split(key)
         skill = chain.active_skill(state, plan)
-        logits, _ = apply_moe(params, state.vec.obs, skill, moe)
+        logits, _, out = net.act(params, memory, state.vec.obs, skill)
         actions = jax.random.categorical(act_key, logits)
         state_next, info = chain.step(step_key, state, actions, table, plan, jnp.float32(0.0))
+        memory = net.advance(memory, out, info.done)
         max_ptr = jnp.where(
             alive, jnp.maximum(max_ptr, jnp.minimum(state.pointer, plan.length)), max_ptr
         )
@@ -60,7 +61,7 @@ def evaluate_scalar(
         length = length + alive
         ach = jnp.where(alive[:, None] & info.done[:, None], info.achievements, ach)
         alive = alive & ~info.done
-        return (state_next, alive, max_ptr, success, length, ach), None
+        return ((state_next, memory), alive, max_ptr, success, length, ach), None
 
     @jax.jit
     def run(carry, key):
@@ -71,7 +72,7 @@ def evaluate_scalar(
     state = chain.reset(reset_key, table, plan)
     n_ach = len(env.registry.achievements)
     carry = (
-        state,
+        (state, net.empty_memory(episodes)),
         jnp.ones(episodes, bool),
         jnp.zeros(episodes, jnp.int32),
         jnp.zeros(episodes, bool),
@@ -79,7 +80,7 @@ def evaluate_scalar(
         jnp.zeros((episodes, n_ach), bool),
     )
     carry, _ = run_chunks(run, carry, key, cap, chunk, lambda c: c[1], progress)
-    state, alive, max_ptr, success, length, ach = jax.device_get(carry)
+    (state, _), alive, max_ptr, success, length, ach = jax.device_get(carry)
     # still-running episodes are counted with what they achieved so far
     ach = np.where(
         alive[:, None], jax.device_get(jax.vmap(env.achievements)(state.vec.env_state)), ach
@@ -96,7 +97,7 @@ def evaluate_scalar(
         }
     length = np.minimum(length, cap)
     return {
-        "policy": "scalar",
+        "policy": "scalar" if net.kind == "fc" else f"scalar-{net.kind}",
         "env": env_config.name,
         "goal": goal,
         "episodes": episodes,

@@ -7,12 +7,17 @@ own samples (each routed to its expert), with the shared trunk trained by all.
 
 The skill table and the plan are part of the traced state: the host swaps them
 between skills (``set_task``) and nothing recompiles.
+
+This module is SCALAR-FC's learner; SCALAR-TRXL's (:mod:`scalar.algos.scalar.trxl`)
+is the same learner with a memory and sequence minibatches. Both act through a
+:class:`~scalar.algos.scalar.network.SkillNet` (``transition``), which is also what
+recording and evaluation call.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -23,12 +28,12 @@ from scalar.algos.scalar.moe import (
     MoEConfig,
     active_experts,
     apply_moe,
-    init_moe,
     put_experts,
     take_experts,
 )
+from scalar.algos.scalar.network import FCSkillNet
 from scalar.envs.craftax import CraftaxEnv
-from scalar.envs.vec import VecEnv
+from scalar.envs.vec import VecEnv, replace_rows
 from scalar.rl.config import PPOConfig
 from scalar.rl.ppo import Batch, ppo_loss
 from scalar.rl.skeleton import (
@@ -62,6 +67,9 @@ class ScalarConfig:
     """Most distinct skills in one plan, which bounds the routing padding; None: max_plan.
     The curriculum sets it from the goal plan; a plan with more distinct skills is
     refused (``check_plan``)."""
+    backbone: str = "fc"
+    """``fc`` (SCALAR-FC) or ``trxl`` (SCALAR-TRXL: a shared Transformer-XL before the
+    experts, whose sizes are the PPO config's, a TRXLConfig)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -97,6 +105,22 @@ class ScalarState:
     plan: PlanArrays
     key: jax.Array
     update_step: jnp.ndarray  # () int32, counted from the start of the current skill
+    memory: Any = ()  # the agent's per-env memory (SCALAR-TRXL), () for SCALAR-FC
+
+
+class Transition(NamedTuple):
+    """One acting step of every env on the chain (``ScalarLearner.transition``)."""
+
+    obs: jnp.ndarray  # (N, obs_dim) what the action was taken on
+    skill: jnp.ndarray  # (N,) skill id that acted
+    action: jnp.ndarray
+    log_prob: jnp.ndarray
+    value: jnp.ndarray
+    step: Any  # what the network added to the memory (its StepOutput), or ()
+    info: Any  # ChainInfo
+    z_next: jnp.ndarray  # (N, D) after the step, before any reset
+    chain: ChainState  # after the step
+    memory: Any  # after the step: reset where an episode ended, restored with the frontier
 
 
 @struct.dataclass
@@ -122,28 +146,40 @@ class ScalarLearner(PPOSkeleton):
         vec = vec or VecEnv(env, ppo.num_envs)
         self.chain = ChainEnv(vec, scalar.max_plan)
         self.network_config = moe_config(scalar, vec.obs_dim, vec.num_actions, ppo.hidden)
+        self.net = self.make_net(vec)
+        self.network_config = self.net.moe
         self.compact = replace(self.network_config, max_skills=self.network_config.max_active)
         """The plan's experts only: what each PPO update trains."""
         self._reset_chain = jax.jit(self.chain.reset)
         super().__init__(ppo, frames_per_skill)
 
-    def apply(self, params, obs, skill):
-        return apply_moe(params, obs, skill, self.network_config)
+    memory_restores = False
+    """Whether frontier snapshots hold the agent's memory (SCALAR-TRXL)."""
+
+    def make_net(self, vec):
+        if self.scalar.backbone != "fc":
+            raise ValueError(f"backbone {self.scalar.backbone!r} needs its own learner")
+        return FCSkillNet(self.network_config)
+
+    def frontier_template(self):
+        """The agent memory a fresh frontier holds (saved beside env states), or ()."""
+        return self.net.empty_memory(self.ppo.num_envs) if self.memory_restores else ()
 
     def init(self, key, table: SkillTable, plan: PlanArrays, reset_prob: float) -> ScalarState:
         self.check_plan(plan)
         table, plan = _own(table), _own(plan)
         net_key, env_key, key = jax.random.split(key, 3)
-        params = init_moe(net_key, self.network_config)
+        params = self.net.init(net_key)
         return ScalarState(
             params=params,
             opt_state=self.tx.init(params),
-            chain=self._reset_chain(env_key, table, plan),
+            chain=self._reset_chain(env_key, table, plan, self.frontier_template()),
             hyper=ScalarHyper(PPOHyper.from_config(self.ppo), jnp.float32(reset_prob)),
             table=table,
             plan=plan,
             key=key,
             update_step=jnp.zeros((), jnp.int32),
+            memory=self.net.empty_memory(self.ppo.num_envs),
         )
 
     def check_plan(self, plan: PlanArrays) -> None:
@@ -162,12 +198,42 @@ class ScalarLearner(PPOSkeleton):
         table, plan = _own(table), _own(plan)
         key, env_key = jax.random.split(state.key)
         return state.replace(
-            chain=self._reset_chain(env_key, table, plan),
+            chain=self._reset_chain(env_key, table, plan, self.frontier_template()),
             table=table,
             plan=plan,
             key=key,
             update_step=jnp.zeros((), jnp.int32),
+            memory=self.net.empty_memory(self.ppo.num_envs),
         )
+
+    def transition(self, state: ScalarState, chain: ChainState, memory, key) -> Transition:
+        """Every env acts with its active skill's expert (and its memory) and steps.
+
+        The memory after the step is saved beside the env state where the frontier is
+        reached (``memory_restores``), emptied where an episode ended, and replaced by
+        the frontier's where the env restores it.
+        """
+        act_key, env_key = jax.random.split(key)
+        skill = self.chain.active_skill(chain, state.plan)
+        obs = chain.vec.obs
+        logits, value, step = self.net.act(state.params, memory, obs, skill)
+        action, log_prob = sample_action(act_key, logits)
+        carried = self.net.advance(memory, step, jnp.zeros(obs.shape[:1], bool))
+        nxt, info, z_next = self.chain.step_observed(
+            env_key,
+            chain,
+            action,
+            state.table,
+            state.plan,
+            state.hyper.reset_prob,
+            carried if self.memory_restores else (),
+        )
+        if self.net.has_memory:
+            carried = carried.replace(count=jnp.where(info.done, 0, carried.count))
+            if self.memory_restores:
+                restored, saved = info.restored_now, nxt.frontier.agent
+                carried = replace_rows(restored, carried, saved, self.chain.vec.num_resets)
+        return Transition(obs, skill, action, log_prob, value, step, info, z_next, nxt, carried)
 
     # -- skeleton hooks (jitted) ------------------------------------------------------
     def runner_of(self, state: ScalarState):
@@ -180,19 +246,14 @@ class ScalarLearner(PPOSkeleton):
         return state.hyper.ppo
 
     def step(self, state: ScalarState, chain_state: ChainState, key):
-        act_key, env_key = jax.random.split(key)
-        skill = self.chain.active_skill(chain_state, state.plan)
-        obs = chain_state.vec.obs
-        logits, value = self.apply(state.params, obs, skill)
-        action, log_prob = sample_action(act_key, logits)
-        nxt, info = self.chain.step(
-            env_key, chain_state, action, state.table, state.plan, state.hyper.reset_prob
-        )
-        return nxt, Rollout(obs, action, log_prob, value, info.reward, info.done, skill), info
+        t = self.transition(state, chain_state, (), key)
+        info = t.info
+        rollout = Rollout(t.obs, t.action, t.log_prob, t.value, info.reward, info.done, t.skill)
+        return t.chain, rollout, info
 
     def bootstrap(self, state: ScalarState, chain_state: ChainState):
         skill = self.chain.active_skill(chain_state, state.plan)
-        return self.apply(state.params, chain_state.vec.obs, skill)[1]
+        return self.net.act(state.params, (), chain_state.vec.obs, skill)[1]
 
     def batch(self, state: ScalarState, rollout: Rollout, adv, targets):
         # samples are routed within the compact copy: their expert's rank in the plan

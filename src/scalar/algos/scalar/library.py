@@ -5,7 +5,10 @@ Saved after every skill under RUN_DIR/library/ by the one checkpoint writer
 
     library/
       meta.json      format versions, MoE config, KB (specs as trained), skill records
-      params/        orbax checkpoint of the SCALAR-FC parameters
+      params/        orbax checkpoint of the network's parameters
+
+``backbone`` (meta.json) says which network the params belong to: absent, SCALAR-FC
+(the MoE dict); ``trxl``, SCALAR-TRXL (``{"backbone": ..., "heads": ...}``).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from scalar.algos.scalar.moe import MoEConfig
+from scalar.algos.scalar.network import BackboneConfig
 from scalar.rl.checkpoint import CheckpointError, read_item, read_meta, resolve, write_checkpoint
 
 LIBRARY_FORMAT = 1
@@ -44,6 +48,8 @@ class Library:
     """The knowledge base as JSON, with any refined specs."""
     records: list[SkillRecord] = field(default_factory=list)
     params: Any = None
+    backbone: BackboneConfig | None = None
+    """None: SCALAR-FC."""
 
     @property
     def trained(self) -> set[str]:
@@ -61,6 +67,8 @@ def save_library(path: Path, library: Library) -> None:
         "kb": library.kb,
         "records": [asdict(r) for r in library.records],
     }
+    if library.backbone is not None and library.backbone.kind != "fc":
+        meta["backbone"] = library.backbone.to_dict()
     write_checkpoint(path, items, meta)
 
 
@@ -75,7 +83,8 @@ def load_library(path: Path) -> Library:
             SkillRecord(**{**r, "plan": [tuple(p) for p in r["plan"]]}) for r in meta["records"]
         ]
         moe = MoEConfig(**meta["moe"])
+        backbone = BackboneConfig(**meta["backbone"]) if "backbone" in meta else None
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: unreadable library ({type(err).__name__}: {err})") from None
     params = read_item(path, "params") if records or (resolve(path) / "params").is_dir() else None
-    return Library(moe, meta["kb"], records, params)
+    return Library(moe, meta["kb"], records, params, backbone)

@@ -15,8 +15,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from scalar.algos.scalar.chain import ChainState
-from scalar.rl.skeleton import sample_action
+from scalar.envs.vec import replace_rows
 
 
 class Trace(NamedTuple):
@@ -32,43 +31,45 @@ class Trace(NamedTuple):
 
 
 def make_recorder(learner, num_steps: int):
-    """A jitted ``(state, chain, key, fresh) -> (chain, Trace)`` for ``learner`` (a ScalarLearner).
+    """A jitted ``(state, carry, key, fresh) -> (carry, Trace)`` for ``learner`` (a ScalarLearner).
 
-    ``chain`` is where the recording starts: the learner's ``state.chain`` the first
-    time (``fresh=True`` starts every env on a new episode, restoring saved frontiers as
-    training does), then the previous recording's end, so executions continue.
+    ``carry`` = (chain, memory) is where the recording starts: the learner's
+    ``(state.chain, state.memory)`` the first time (``fresh=True`` starts every env on
+    a new episode, restoring saved frontiers, and their memories, as training does),
+    then the previous recording's end, so executions continue.
     """
-    chain_env = learner.chain
+    chain_env, net = learner.chain, learner.net
 
-    def record(state, chain: ChainState, key: jax.Array, fresh: bool):
+    def record(state, carry, key: jax.Array, fresh: bool):
         plan, table = state.plan, state.table
+        chain, memory = carry
+        memory = net.refresh(state.params, memory)
+        if learner.memory_restores:
+            agent = net.refresh(state.params, chain.frontier.agent)
+            chain = chain.replace(frontier=chain.frontier.replace(agent=agent))
         if fresh:
             key, restart_key = jax.random.split(key)
             chain = chain_env.restart(restart_key, chain, table, plan, state.hyper.reset_prob)
+            memory = net.empty_memory(chain_env.num_envs)
+            if learner.memory_restores:
+                n = chain_env.num_envs
+                memory = replace_rows(chain.restored, memory, chain.frontier.agent, n)
 
-        def step(chain_state: ChainState, step_key):
-            act_key, env_key = jax.random.split(step_key)
-            target = plan.target_index
-            pointer = jnp.minimum(chain_state.pointer, target)
-            skill = plan.skills[pointer]
-            obs = chain_state.vec.obs
-            logits, _ = learner.apply(state.params, obs, skill)
-            action, _ = sample_action(act_key, logits)
-            nxt, info, z_next = chain_env.step_observed(
-                env_key, chain_state, action, table, plan, state.hyper.reset_prob
-            )
+        def step(carry, step_key):
+            chain_state, memory = carry
+            t = learner.transition(state, chain_state, memory, step_key)
             out = Trace(
                 z=chain_state.vec.z,
-                z_next=z_next,
-                action=action.astype(jnp.int32),
-                pointer=pointer,
+                z_next=t.z_next,
+                action=t.action.astype(jnp.int32),
+                pointer=jnp.minimum(chain_state.pointer, plan.target_index),
                 restored=chain_state.restored,
-                finished=info.step_done.any(-1),
-                done=info.done,
+                finished=t.info.step_done.any(-1),
+                done=t.info.done,
             )
-            return nxt, out
+            return (t.chain, t.memory), out
 
         keys = jax.random.split(key, num_steps)
-        return jax.lax.scan(step, chain, keys)
+        return jax.lax.scan(step, (chain, memory), keys)
 
     return jax.jit(record, static_argnums=3)

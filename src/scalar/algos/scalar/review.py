@@ -78,10 +78,10 @@ class TrajectoryAnalysis:
             self._record = make_recorder(self.learner, self.cfg.record_steps)
         target = len(steps) - 1
         pairs = [(s.skill, s.n) for s in steps]
-        chain, traces, found = state.chain, [], {}
+        carry, traces, found = (state.chain, state.memory), [], {}
         for round_ in range(self.cfg.max_rounds):
             key = jax.random.fold_in(state.key, 7919 + round_)
-            chain, trace = self._record(state, chain, key, round_ == 0)
+            carry, trace = self._record(state, carry, key, round_ == 0)
             traces.append(jax.device_get(trace))
             unfinished = None if success else self.cfg.record_steps // 2
             found = extract(
