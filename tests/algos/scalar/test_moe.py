@@ -80,3 +80,25 @@ def test_gradients_equal_dense_reference():
     want = jax.grad(loss(apply_moe_dense))(params)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5), got, want)
     assert float(jnp.abs(got["experts"][0]["w"][4]).sum()) == 0.0  # no gradient to unused
+
+
+@pytest.mark.parametrize("rows", [1, 2, 3, 5])
+def test_batches_of_fewer_tiles_than_a_chunk_route_and_differentiate(rows):
+    """A handful of samples (``scalar eval --episodes 1``) is laid out in fewer tiles
+    than a multiplication chunk takes; forward and gradients still match the reference."""
+    cfg = moe(obs_dim=4, num_actions=3, max_skills=6, hidden=8, max_active=3)
+    params = init_moe(jax.random.PRNGKey(rows), cfg)
+    obs = jax.random.normal(jax.random.PRNGKey(10 + rows), (rows, 4))
+    skill = jnp.arange(rows) % 3
+    got = jax.jit(lambda p: apply_moe(p, obs, skill, cfg))(params)
+    want = apply_moe_dense(params, obs, skill, cfg)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-5, atol=1e-5)
+
+    def loss(fn):
+        return lambda p: fn(p, obs, skill, cfg)[0].sum() + fn(p, obs, skill, cfg)[1].sum()
+
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5),
+        jax.grad(loss(apply_moe))(params),
+        jax.grad(loss(apply_moe_dense))(params),
+    )

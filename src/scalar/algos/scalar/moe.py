@@ -142,17 +142,14 @@ CHUNK_TILES = 4
 matmuls (a loop of tile matmuls is about 1.45x one matmul of all rows on CPU)."""
 
 
-def _each_chunk(first, count, body, carry):
-    """``body(tile, width, carry)`` over a group's tiles: chunks of CHUNK_TILES, then
-    single tiles (``width`` is static)."""
-    chunks = count // CHUNK_TILES
-    carry = jax.lax.fori_loop(
-        0, chunks, lambda j, c: body(first + j * CHUNK_TILES, CHUNK_TILES, c), carry
-    )
-    rest = first + chunks * CHUNK_TILES
-    return jax.lax.fori_loop(
-        0, count - chunks * CHUNK_TILES, lambda i, c: body(rest + i, 1, c), carry
-    )
+def _each_chunk(first, count, body, carry, num_tiles: int):
+    """``body(tile, width, carry)`` over a group's tiles: chunks of CHUNK_TILES (fewer
+    when the layout has fewer tiles), then single tiles (``width`` is static)."""
+    size = min(CHUNK_TILES, num_tiles)
+    chunks = count // size
+    carry = jax.lax.fori_loop(0, chunks, lambda j, c: body(first + j * size, size, c), carry)
+    rest = first + chunks * size
+    return jax.lax.fori_loop(0, count - chunks * size, lambda i, c: body(rest + i, 1, c), carry)
 
 
 def _rows(tiles, t, width):
@@ -183,7 +180,7 @@ def grouped_matmul(x_tiles, w, b, groups):
         def block(t, width, y):
             return _put(y, _rows(x_tiles, t, width) @ w_e + b_e, t, width)
 
-        return _each_chunk(first[g], count[g], block, y)
+        return _each_chunk(first[g], count[g], block, y, x_tiles.shape[0])
 
     return jax.lax.fori_loop(0, expert.shape[0], group, out)
 
@@ -208,7 +205,7 @@ def _grouped_bwd(res, g_tiles):
             return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
 
         zero = (dx, jnp.zeros_like(w[0]), jnp.zeros_like(b[0]))
-        dx, dw_e, db_e = _each_chunk(first[g], count[g], block, zero)
+        dx, dw_e, db_e = _each_chunk(first[g], count[g], block, zero, x_tiles.shape[0])
         return dx, dw.at[e].add(dw_e), db.at[e].add(db_e)
 
     dx, dw, db = jax.lax.fori_loop(0, expert.shape[0], group, init)
