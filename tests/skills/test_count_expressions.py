@@ -166,3 +166,30 @@ def test_round_trip_through_text(a, b, spaces: str) -> None:
     expr = parse_count_expr(text)
     assert (expr.a, expr.b) == (Fraction(str(a)), Fraction(str(b)))
     assert parse_count_expr(str(expr)) == expr
+
+
+fine = st.decimals(min_value=0, max_value=100, places=15, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(a=fine, b=fine)
+def test_many_decimal_places_survive_saving(a, b) -> None:
+    """What validates stays readable once saved: no e-notation, the exact value back."""
+    expr = parse_count_expr(f"lambda n: {a:f}*n + {b:f}")
+    text = str(expr)
+    assert "e" not in text.replace("lambda", "")
+    assert parse_count_expr(text) == expr
+
+
+def test_ratios_that_never_terminate_are_written_as_plain_decimals() -> None:
+    text = str(CountExpr(Fraction(2, 3), Fraction(1, 7)))
+    assert "e" not in text.replace("lambda", "")
+    back = parse_count_expr(text)
+    assert abs(back.a - Fraction(2, 3)) < Fraction(1, 10**15)
+    assert str(CountExpr.constant(Fraction(1, 10**11))) == "lambda n: 0.00000000001"
+
+
+@pytest.mark.parametrize("digits", [33, 5000, 100_000])
+def test_huge_numbers_are_one_clean_error(digits: int) -> None:
+    with pytest.raises(ExpressionError, match="characters"):
+        parse_count_expr(f"lambda n: {'9' * digits}")

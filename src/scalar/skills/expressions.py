@@ -21,6 +21,8 @@ MAX_EXPRESSION_LENGTH = 120
 
 MAX_COEFFICIENT = Fraction(10_000)
 """Largest coefficient or constant accepted; counts in Craftax are far smaller."""
+MAX_NUMBER_TEXT = 32
+"""Longest number text accepted (digits and point): bounds the work a hostile KB causes."""
 
 EXPRESSION_PATTERN = (
     r"^\s*lambda\s+n\s*:\s*"
@@ -84,11 +86,31 @@ class CountExpr:
 
 
 def _fmt(value: Fraction) -> str:
-    """Decimal text of a coefficient (coefficients come from decimals, so this is exact)."""
+    """Plain decimal text of a coefficient, never e-notation (which the parser rejects).
+
+    Exact for every terminating decimal (whatever the parser read, however many
+    places); a ratio that does not terminate (2/3, from a revision) gets 17 places.
+    """
     if value.denominator == 1:
         return str(value.numerator)
-    text = f"{float(value):.10f}".rstrip("0")
-    return text if Fraction(text) == value else f"{float(value)!r}"
+    places = _decimal_places(value.denominator)
+    if places is None:
+        return f"{float(value):.17f}".rstrip("0")
+    scaled = value.numerator * 10**places // value.denominator
+    whole, frac = divmod(scaled, 10**places)
+    return f"{whole}.{str(frac).zfill(places).rstrip('0')}"
+
+
+def _decimal_places(denominator: int) -> int | None:
+    """Places of the decimal expansion of 1/denominator, None if it never ends."""
+    twos = fives = 0
+    while denominator % 2 == 0:
+        denominator //= 2
+        twos += 1
+    while denominator % 5 == 0:
+        denominator //= 5
+        fives += 1
+    return max(twos, fives) if denominator == 1 else None
 
 
 def _tokenize(text: str) -> list[tuple[str, str, int]]:
@@ -145,6 +167,8 @@ class _Parser:
         return tval
 
     def number(self, text: str) -> Fraction:
+        if len(text) > MAX_NUMBER_TEXT:
+            raise self.fail(f"a number of {len(text)} characters (at most {MAX_NUMBER_TEXT})")
         value = Fraction(text)
         if value > MAX_COEFFICIENT:
             raise self.fail(f"coefficient {text} is larger than {MAX_COEFFICIENT}")
