@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydantic import BaseModel, RootModel
 
 from scalar.llm import LLMClient, OutputInvalid, ScriptedProvider, extract_json
-from scalar.llm.json_reply import describe_error
+from scalar.llm.json_reply import describe_error, fenced_blocks
 
 
 @pytest.mark.parametrize(
@@ -51,7 +54,8 @@ def test_extract_json_rejects_non_text():
 
 def test_huge_garbage_is_bounded_in_time():
     started = time.monotonic()
-    for garbage in ("{" * 3_000_000, "{[" * 1_000_000 + "x", "a" * 5_000_000):
+    backticks = ("`" * 160_000, "```" + "`" * 200_000 + "\n" + "`" * 2, "```\n" * 100_000)
+    for garbage in ("{" * 3_000_000, "{[" * 1_000_000 + "x", "a" * 5_000_000, *backticks):
         with pytest.raises(ValueError):
             extract_json(garbage)
     assert time.monotonic() - started < 5.0
@@ -103,3 +107,13 @@ def test_describe_error_is_concise():
     assert text.startswith("name: Input should be a valid string; count: Field required")
     assert "\n" not in text
     assert describe_error(ValueError("x" * 5000)).endswith("...")
+
+
+FENCE_RE = re.compile(r"```[ \t]*([A-Za-z0-9_+.-]*)[^\n]*\n(.*?)```", re.DOTALL)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(alphabet="`\n ajs{}1", max_size=40))
+def test_fence_scan_finds_what_the_fence_pattern_finds(text):
+    """The one-pass scanner agrees with the obvious (but quadratic) regular expression."""
+    assert fenced_blocks(text) == FENCE_RE.findall(text)

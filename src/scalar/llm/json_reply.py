@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 Want = Literal["any", "object", "array"]
 
-_FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+.-]*)[^\n]*\n(.*?)```", re.DOTALL)
+_FENCE_TAG = re.compile(r"[ \t]*([A-Za-z0-9_+.-]*)")
 _DECODER = json.JSONDecoder()
 MAX_SCAN_CHARS = 2_000_000
 """Longer replies are cut before scanning: no model answer we want is that long."""
@@ -48,9 +48,30 @@ def _whole(text: str, want: Want) -> tuple[bool, Any]:
     return False, None
 
 
+def fenced_blocks(text: str) -> list[tuple[str, str]]:
+    """(tag, body) of each fenced block: three backticks, a tag and the rest of the line,
+    then the body up to the next three backticks. One forward pass (a regular
+    expression for this backtracks quadratically on long runs of backticks)."""
+    blocks, pos = [], 0
+    while len(blocks) < MAX_CANDIDATES:
+        start = text.find("```", pos)
+        if start < 0:
+            break
+        line_end = text.find("\n", start + 3)
+        if line_end < 0:
+            break
+        close = text.find("```", line_end + 1)
+        if close < 0:
+            break
+        tag = _FENCE_TAG.match(text, start + 3, line_end).group(1)
+        blocks.append((tag, text[line_end + 1 : close]))
+        pos = close + 3
+    return blocks
+
+
 def _from_fences(text: str, want: Want) -> tuple[bool, Any]:
     """A ```json block first, then any fenced block."""
-    blocks = [(tag.lower(), body) for tag, body in _FENCE.findall(text)]
+    blocks = [(tag.lower(), body) for tag, body in fenced_blocks(text)]
     ordered = [b for t, b in blocks if t == "json"] + [b for t, b in blocks if t != "json"]
     for body in ordered:
         ok, value = _whole(body, want)
