@@ -412,6 +412,91 @@ def _run_logged(cmd: list[str], log: Path, cwd: Path | None = None, env=None):
     return proc.returncode, wall, log.read_text(), stats
 
 
+# -- the pair: their side, then ours (shared by every reference harness) ----------------
+def start_out(out: Path) -> Path:
+    """``out``, created; exits if it already holds something."""
+    if out.exists() and any(out.iterdir()):
+        sys.exit(f"{out} exists and is not empty")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def host_facts() -> dict:
+    return {
+        "host": {"cpus": len(os.sched_getaffinity(0)), "platform": sys.platform},
+        "jax_platforms": os.environ.get("JAX_PLATFORMS"),
+    }
+
+
+def our_env(keep_jax_cache: bool) -> dict:
+    """Our side's environment: no persistent compile cache unless asked (theirs has none)."""
+    env = dict(os.environ)
+    if not keep_jax_cache:
+        env["SCALAR_JAX_CACHE"] = "off"
+    return env
+
+
+def run_their_side(cmd, tdir: Path, summary: dict, write, summarize=None) -> dict:
+    """Run their training in their venv; its timing.json plus summarised records.
+    A failure is written into the summary, then exits."""
+    rc, wall, _, stats = _run_logged(cmd, tdir / "stdout.log", env=dict(os.environ))
+    if rc:
+        summary["theirs"] = {"rc": rc, "wall_s": wall, **stats}
+        write()
+        sys.exit(f"their side failed ({rc}); see {tdir / 'stdout.log'}")
+    res = json.loads((tdir / "timing.json").read_text()) | {"wall_s": wall, **stats}
+    return res | (summarize or summarize_records)(read_jsonl(tdir / "metrics.jsonl"))
+
+
+def run_our_side(cmd, odir: Path, log: Path, env: dict, summarize=None) -> dict:
+    """Run our command; its records summarised, with status.json's compile figures."""
+    print(f"[ours] {shlex.join(cmd)}")
+    rc, wall, _, stats = _run_logged(cmd, log, cwd=ROOT, env=env)
+    res = {"cmd": shlex.join(cmd), "rc": rc, "wall_s": wall, **stats}
+    res |= (summarize or summarize_records)(read_jsonl(odir / "metrics.jsonl"))
+    status = odir / "status.json"
+    if status.is_file():
+        st = json.loads(status.read_text())
+        res |= {k: st.get(k) for k in ("compile_s", "sps_after_compile") if k in st}
+    if rc:
+        print(f"our side exited {rc}; see {log}")
+    return res
+
+
+def run_eval(cmd, report: Path, log: Path, env: dict | None = None, cwd=None) -> dict | None:
+    """Run an evaluation command; the brief of the report it wrote, or None."""
+    rc, *_ = _run_logged(cmd, log, cwd=cwd, env=env or dict(os.environ))
+    if rc == 0 and report.is_file():
+        return _eval_brief(report)
+    print(f"eval exited {rc}; see {log}")
+    return None
+
+
+def our_eval_cmd(odir: Path, episodes: int, seed: int) -> list[str]:
+    scalar = str(ROOT / ".venv" / "bin" / "scalar")
+    return [scalar, "eval", str(odir), "--episodes", str(episodes), "--seed", str(seed)]
+
+
+def finish_pair(summary: dict, out: Path) -> None:
+    """The ours/theirs SPS ratios, the summary file and the printed comparison."""
+    t, o = summary.get("theirs", {}), summary.get("ours", {})
+    t_sps = t.get("steady_sps") or t.get("sps_after_compile")
+    if o.get("steady_sps") and t_sps:
+        summary["sps_ratio_ours_over_theirs"] = o["steady_sps"] / t_sps
+    if o.get("sps_after_compile") and t.get("sps_after_compile"):
+        summary["sps_after_compile_ratio_ours_over_theirs"] = (
+            o["sps_after_compile"] / t["sps_after_compile"]
+        )
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    _print_summary(summary)
+    for side in ("theirs", "ours"):
+        ev = summary.get(side, {}).get("eval")
+        if ev:
+            top = ", ".join(f"{k} {v:.2f}" for k, v in list(ev["achievements"].items())[:5])
+            print(f"  {side:6s} eval: return {ev['return_mean']:.2f} over {ev['episodes']}; {top}")
+    print(f"wrote {out / 'summary.json'}")
+
+
 # -- subcommands ------------------------------------------------------------------------
 def their_flags(a, frames: int) -> list[str]:
     """The flags their scripts get: our preset's PPO settings unless overridden."""
@@ -444,10 +529,7 @@ def cmd_compare(a) -> None:
             setattr(a, name, getattr(pre, name, 16 if name == "reset_ratio" else None))
     fpu = a.num_envs * a.num_steps
     frames = -(-a.frames // fpu) * fpu  # both sides then run the same whole updates
-    out = Path(a.out)
-    if out.exists() and any(out.iterdir()):
-        sys.exit(f"{out} exists and is not empty")
-    out.mkdir(parents=True, exist_ok=True)
+    out = start_out(Path(a.out))
     matched = {k: getattr(a, k) for k in MATCHED}
     summary: dict[str, Any] = {
         "algo": a.algo,
@@ -455,8 +537,7 @@ def cmd_compare(a) -> None:
         "frames_requested": a.frames,
         "matched": matched,
         "preset": a.preset,
-        "host": {"cpus": len(os.sched_getaffinity(0)), "platform": sys.platform},
-        "jax_platforms": os.environ.get("JAX_PLATFORMS"),
+        **host_facts(),
     }
     mismatch = [
         k
@@ -480,6 +561,7 @@ def cmd_compare(a) -> None:
     def write():
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
+    me = str(Path(__file__).resolve())
     if not a.skip_theirs:
         flags = their_flags(a, frames)
         tdir = out / "theirs"
@@ -487,82 +569,33 @@ def cmd_compare(a) -> None:
         print(f"[theirs] {a.algo}.py ({a.their_mode}) ... log: {tdir / 'stdout.log'}")
         if a.their_mode == "cli":
             res = run_theirs_cli(a.algo, a.cb, a.their_python, flags, tdir, a.save)
+            res |= summarize_records(read_jsonl(tdir / "metrics.jsonl"))
         else:
-            cmd = [
-                str(a.their_python),
-                str(Path(__file__).resolve()),
-                "theirs",
-                "--algo",
-                a.algo,
-                "--cb",
-                str(a.cb),
-                "--out",
-                str(tdir),
-                "--log",
-                a.their_log,
-                "--",
-                *flags,
-            ]
-            rc, wall, _, stats = _run_logged(cmd, tdir / "stdout.log", env=dict(os.environ))
-            if rc:
-                sys.exit(f"their side failed ({rc}); see {tdir / 'stdout.log'}")
-            res = json.loads((tdir / "timing.json").read_text()) | {"wall_s": wall, **stats}
+            cmd = [str(a.their_python), me, "theirs", "--algo", a.algo, "--cb", str(a.cb)]
+            cmd += ["--out", str(tdir), "--log", a.their_log, "--", *flags]
+            res = run_their_side(cmd, tdir, summary, write)
         res["flags"] = flags
-        res |= summarize_records(read_jsonl(tdir / "metrics.jsonl"))
         summary["theirs"] = res
         write()
         if a.eval_episodes and res.get("params"):
-            cmd = [
-                str(a.their_python),
-                str(Path(__file__).resolve()),
-                "eval",
-                "--algo",
-                a.algo,
-                "--cb",
-                str(a.cb),
-                "--params",
-                res["params"],
-                "--env",
-                a.env,
-                "--episodes",
-                str(a.eval_episodes),
-                "--seed",
-                str(a.eval_seed),
-                "--out",
-                str(tdir / "eval.json"),
-            ]
-            rc, *_ = _run_logged(cmd, tdir / "eval.log", env=dict(os.environ))
-            if rc == 0:
-                summary["theirs"]["eval"] = _eval_brief(tdir / "eval.json")
+            cmd = [str(a.their_python), me, "eval", "--algo", a.algo, "--cb", str(a.cb)]
+            cmd += ["--params", res["params"], "--env", a.env, "--episodes", str(a.eval_episodes)]
+            cmd += ["--seed", str(a.eval_seed), "--out", str(tdir / "eval.json")]
+            summary["theirs"]["eval"] = run_eval(cmd, tdir / "eval.json", tdir / "eval.log")
             write()
 
     if not a.skip_ours:
-        env = dict(os.environ)
-        if not a.keep_jax_cache:  # theirs has no persistent compile cache
-            env["SCALAR_JAX_CACHE"] = "off"
+        env = our_env(a.keep_jax_cache)
+        odir = out / "ours"
         cmd = shlex.split(a.ours_cmd.format(**fmt))
-        print(f"[ours] {shlex.join(cmd)}")
-        rc, wall, _, stats = _run_logged(cmd, out / "ours.log", cwd=ROOT, env=env)
-        res = {"cmd": shlex.join(cmd), "rc": rc, "wall_s": wall, **stats}
-        res |= summarize_records(read_jsonl(out / "ours" / "metrics.jsonl"))
-        summary["ours"] = res
+        summary["ours"] = run_our_side(cmd, odir, out / "ours.log", env)
         write()
-        if rc:
-            print(f"our side exited {rc}; see {out / 'ours.log'}")
-        elif a.eval_episodes:
+        if summary["ours"]["rc"] == 0 and a.eval_episodes:
             cmd = shlex.split(a.ours_eval_cmd.format(**fmt))
-            rc, *_ = _run_logged(cmd, out / "ours-eval.log", cwd=ROOT, env=env)
-            if rc == 0 and (out / "ours" / "eval.json").is_file():
-                summary["ours"]["eval"] = _eval_brief(out / "ours" / "eval.json")
+            report = odir / "eval.json"
+            summary["ours"]["eval"] = run_eval(cmd, report, out / "ours-eval.log", env, ROOT)
             write()
-
-    t, o = summary.get("theirs", {}), summary.get("ours", {})
-    t_sps = t.get("steady_sps") or t.get("sps_after_compile")
-    if o.get("steady_sps") and t_sps:
-        summary["sps_ratio_ours_over_theirs"] = o["steady_sps"] / t_sps
-    write()
-    _print_summary(summary)
-    print(f"wrote {out / 'summary.json'}")
+    finish_pair(summary, out)
 
 
 def _eval_brief(path: Path) -> dict:

@@ -73,7 +73,6 @@ import argparse
 import importlib
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -417,10 +416,7 @@ def cmd_compare(a) -> None:
     fpu = settings["num_envs"] * settings["num_steps"]
     frames = -(-a.frames // fpu) * fpu  # both sides then run the same whole updates
     log_every = a.log_every or -(-our_log_frames() // fpu)
-    out = Path(a.out)
-    if out.exists() and any(out.iterdir()):
-        sys.exit(f"{out} exists and is not empty")
-    out.mkdir(parents=True, exist_ok=True)
+    out = cb.start_out(Path(a.out))
     matched = {"env": a.env, **settings, "seed": a.seed}
     summary: dict[str, Any] = {
         "algo": a.algo,
@@ -430,8 +426,7 @@ def cmd_compare(a) -> None:
         "matched": matched,
         "preset": a.preset,
         "log_every_updates": log_every,
-        "host": {"cpus": len(os.sched_getaffinity(0)), "platform": sys.platform},
-        "jax_platforms": os.environ.get("JAX_PLATFORMS"),
+        **cb.host_facts(),
     }
 
     def write():
@@ -441,134 +436,39 @@ def cmd_compare(a) -> None:
     if not a.skip_theirs:
         tdir = out / "theirs"
         tdir.mkdir()
-        cmd = [
-            str(a.their_python),
-            me,
-            "theirs",
-            "--algo",
-            a.algo,
-            "--pjq",
-            str(a.pjq),
-            "--out",
-            str(tdir),
-            "--env",
-            a.env,
-            "--frames",
-            str(frames),
-            "--seed",
-            str(a.seed),
-            "--settings",
-            json.dumps(settings),
-            "--log",
-            a.their_log,
-            "--record-every",
-            str(log_every),
-        ]
+        cmd = [str(a.their_python), me, "theirs", "--algo", a.algo, "--pjq", str(a.pjq)]
+        cmd += ["--out", str(tdir), "--env", a.env, "--frames", str(frames)]
+        cmd += ["--seed", str(a.seed), "--settings", json.dumps(settings)]
+        cmd += ["--log", a.their_log, "--record-every", str(log_every)]
         print(f"[theirs] {summary['their_script']} ... log: {tdir / 'stdout.log'}")
-        rc, wall, _, stats = cb._run_logged(cmd, tdir / "stdout.log", env=dict(os.environ))
-        if rc:
-            sys.exit(f"their side failed ({rc}); see {tdir / 'stdout.log'}")
-        res = json.loads((tdir / "timing.json").read_text()) | {"wall_s": wall, **stats}
-        res |= cb.summarize_records(cb.read_jsonl(tdir / "metrics.jsonl"))
-        summary["theirs"] = res
+        summary["theirs"] = cb.run_their_side(cmd, tdir, summary, write)
         write()
-        if a.eval_episodes and res.get("params"):
-            cmd = [
-                str(a.their_python),
-                me,
-                "eval",
-                "--algo",
-                a.algo,
-                "--pjq",
-                str(a.pjq),
-                "--params",
-                res["params"],
-                "--env",
-                a.env,
-                "--episodes",
-                str(a.eval_episodes),
-                "--seed",
-                str(a.eval_seed),
-                "--out",
-                str(tdir / "eval.json"),
-            ]
-            rc, *_ = cb._run_logged(cmd, tdir / "eval.log", env=dict(os.environ))
-            if rc == 0:
-                summary["theirs"]["eval"] = cb._eval_brief(tdir / "eval.json")
-            else:
-                print(f"their eval exited {rc}; see {tdir / 'eval.log'}")
+        if a.eval_episodes and summary["theirs"].get("params"):
+            cmd = [str(a.their_python), me, "eval", "--algo", a.algo, "--pjq", str(a.pjq)]
+            cmd += ["--params", summary["theirs"]["params"], "--env", a.env]
+            cmd += ["--episodes", str(a.eval_episodes), "--seed", str(a.eval_seed)]
+            cmd += ["--out", str(tdir / "eval.json")]
+            summary["theirs"]["eval"] = cb.run_eval(cmd, tdir / "eval.json", tdir / "eval.log")
             write()
 
     if not a.skip_ours:
-        env = dict(os.environ)
-        if not a.keep_jax_cache:  # theirs has no persistent compile cache
-            env["SCALAR_JAX_CACHE"] = "off"
-        scalar = str(ROOT / ".venv" / "bin" / "scalar")
-        cmd = [
-            scalar,
-            "baseline",
-            a.algo,
-            "--env",
-            a.env,
-            "--frames",
-            str(frames),
-            "--preset",
-            a.preset,
-            "--num-envs",
-            str(settings["num_envs"]),
-            "--hidden",
-            str(settings["hidden"]),
-            "--seed",
-            str(a.seed),
-            "--out",
-            str(out / "ours"),
-            "--log-every",
-            str(log_every),
-        ]
+        env = cb.our_env(a.keep_jax_cache)
+        odir = out / "ours"
+        cmd = [str(cb.ROOT / ".venv" / "bin" / "scalar"), "baseline", a.algo, "--env", a.env]
+        cmd += ["--frames", str(frames), "--preset", a.preset]
+        cmd += ["--num-envs", str(settings["num_envs"]), "--hidden", str(settings["hidden"])]
+        cmd += ["--seed", str(a.seed), "--out", str(odir), "--log-every", str(log_every)]
         for k in KEYS:
             if k not in ("num_envs", "hidden"):
                 cmd += ["--set", f"{k}={_set_value(settings[k])}"]
-        print(f"[ours] {' '.join(cmd)}")
-        rc, wall, _, stats = cb._run_logged(cmd, out / "ours.log", cwd=ROOT, env=env)
-        res = {"cmd": " ".join(cmd), "rc": rc, "wall_s": wall, **stats}
-        res |= cb.summarize_records(cb.read_jsonl(out / "ours" / "metrics.jsonl"))
-        status = out / "ours" / "status.json"
-        if status.is_file():
-            st = json.loads(status.read_text())
-            res |= {k: st.get(k) for k in ("compile_s", "sps_after_compile") if k in st}
-        summary["ours"] = res
+        summary["ours"] = cb.run_our_side(cmd, odir, out / "ours.log", env)
         write()
-        if rc:
-            print(f"our side exited {rc}; see {out / 'ours.log'}")
-        elif a.eval_episodes:
-            cmd = [
-                scalar,
-                "eval",
-                str(out / "ours"),
-                "--episodes",
-                str(a.eval_episodes),
-                "--seed",
-                str(a.eval_seed),
-            ]
-            rc, *_ = cb._run_logged(cmd, out / "ours-eval.log", cwd=ROOT, env=env)
-            if rc == 0 and (out / "ours" / "eval.json").is_file():
-                summary["ours"]["eval"] = cb._eval_brief(out / "ours" / "eval.json")
-            else:
-                print(f"our eval exited {rc}; see {out / 'ours-eval.log'}")
+        if summary["ours"]["rc"] == 0 and a.eval_episodes:
+            cmd = cb.our_eval_cmd(odir, a.eval_episodes, a.eval_seed)
+            report = odir / "eval.json"
+            summary["ours"]["eval"] = cb.run_eval(cmd, report, out / "ours-eval.log", env, cb.ROOT)
             write()
-
-    t, o = summary.get("theirs", {}), summary.get("ours", {})
-    t_sps = t.get("steady_sps") or t.get("sps_after_compile")
-    if o.get("steady_sps") and t_sps:
-        summary["sps_ratio_ours_over_theirs"] = o["steady_sps"] / t_sps
-    write()
-    cb._print_summary(summary)
-    for side in ("theirs", "ours"):
-        ev = summary.get(side, {}).get("eval")
-        if ev:
-            top = ", ".join(f"{k} {v:.2f}" for k, v in list(ev["achievements"].items())[:5])
-            print(f"  {side:6s} eval: return {ev['return_mean']:.2f} over {ev['episodes']}; {top}")
-    print(f"wrote {out / 'summary.json'}")
+    cb.finish_pair(summary, out)
 
 
 def cmd_theirs(a) -> None:

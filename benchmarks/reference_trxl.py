@@ -81,7 +81,6 @@ from __future__ import annotations
 import argparse
 import ast
 import json
-import os
 import shlex
 import sys
 import time
@@ -444,10 +443,7 @@ def cmd_compare(a) -> None:
     _check(a)
     fpu = a.num_envs * a.num_steps
     frames = -(-a.frames // fpu) * fpu  # both sides then run the same whole updates
-    out = Path(a.out)
-    if out.exists() and any(out.iterdir()):
-        sys.exit(f"{out} exists and is not empty")
-    out.mkdir(parents=True, exist_ok=True)
+    out = cb.start_out(Path(a.out))
     matched = {k: getattr(a, k) for k in MATCHED}
     summary: dict[str, Any] = {
         "algo": OUR_ALGO,
@@ -462,13 +458,13 @@ def cmd_compare(a) -> None:
             "reset_ratio": f"theirs min(16, NUM_ENVS) = {min(16, a.num_envs)}, "
             "ours EnvConfig.reset_ratio (16)",
         },
-        "host": {"cpus": len(os.sched_getaffinity(0)), "platform": sys.platform},
-        "jax_platforms": os.environ.get("JAX_PLATFORMS"),
+        **cb.host_facts(),
     }
 
     def write():
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
+    me = str(Path(__file__).resolve())
     if not a.skip_theirs:
         if not a.their_python.exists():
             sys.exit(
@@ -480,102 +476,35 @@ def cmd_compare(a) -> None:
         config = their_config(a.trxl, matched, frames)
         (tdir / "config.json").write_text(json.dumps(config, indent=2))
         print(f"[theirs] {TRAINER} ... log: {tdir / 'stdout.log'}")
-        cmd = [
-            str(a.their_python),
-            str(Path(__file__).resolve()),
-            "theirs",
-            "--trxl",
-            str(a.trxl),
-            "--config",
-            str(tdir / "config.json"),
-            "--env",
-            a.env,
-            "--out",
-            str(tdir),
-            "--log",
-            a.their_log,
-        ]
-        rc, wall, _, stats = cb._run_logged(cmd, tdir / "stdout.log", env=dict(os.environ))
-        if rc:
-            summary["theirs"] = {"rc": rc, "wall_s": wall, **stats}
-            write()
-            sys.exit(f"their side failed ({rc}); see {tdir / 'stdout.log'}")
-        res = json.loads((tdir / "timing.json").read_text()) | {"wall_s": wall, **stats}
+        cmd = [str(a.their_python), me, "theirs", "--trxl", str(a.trxl)]
+        cmd += ["--config", str(tdir / "config.json"), "--env", a.env, "--out", str(tdir)]
+        cmd += ["--log", a.their_log]
+        res = cb.run_their_side(cmd, tdir, summary, write, summarize)
         res["config"] = config
-        res |= summarize(cb.read_jsonl(tdir / "metrics.jsonl"))
         summary["theirs"] = res
         summary["patches"] = res.get("patches", [])
         write()
         if a.eval_episodes and res.get("params"):
-            cmd = [
-                str(a.their_python),
-                str(Path(__file__).resolve()),
-                "eval",
-                "--trxl",
-                str(a.trxl),
-                "--params",
-                res["params"],
-                "--env",
-                a.env,
-                "--episodes",
-                str(a.eval_episodes),
-                "--seed",
-                str(a.eval_seed),
-                "--out",
-                str(tdir / "eval.json"),
-            ]
-            rc, *_ = cb._run_logged(cmd, tdir / "eval.log", env=dict(os.environ))
-            if rc == 0:
-                summary["theirs"]["eval"] = cb._eval_brief(tdir / "eval.json")
-            else:
-                print(f"their eval exited {rc}; see {tdir / 'eval.log'}")
+            cmd = [str(a.their_python), me, "eval", "--trxl", str(a.trxl)]
+            cmd += ["--params", res["params"], "--env", a.env]
+            cmd += ["--episodes", str(a.eval_episodes), "--seed", str(a.eval_seed)]
+            cmd += ["--out", str(tdir / "eval.json")]
+            summary["theirs"]["eval"] = cb.run_eval(cmd, tdir / "eval.json", tdir / "eval.log")
             write()
 
     if not a.skip_ours:
-        env = dict(os.environ)
-        if not a.keep_jax_cache:  # theirs has no persistent compile cache
-            env["SCALAR_JAX_CACHE"] = "off"
+        env = cb.our_env(a.keep_jax_cache)
         odir = out / "ours"
-        cmd = our_command(a, frames, odir)
-        print(f"[ours] {shlex.join(cmd)}")
-        rc, wall, _, stats = cb._run_logged(cmd, out / "ours.log", cwd=ROOT, env=env)
-        res = {"cmd": shlex.join(cmd), "rc": rc, "wall_s": wall, **stats}
-        if (odir / "status.json").is_file():
-            status = json.loads((odir / "status.json").read_text())
-            res |= {k: status.get(k) for k in ("compile_s", "sps_after_compile")}
-        res |= summarize(cb.read_jsonl(odir / "metrics.jsonl"))
-        summary["ours"] = res
-        write()
-        if rc:
-            print(f"our side exited {rc}; see {out / 'ours.log'}")
-        elif a.eval_episodes:
-            cmd = [
-                str(ROOT / ".venv" / "bin" / "scalar"),
-                "eval",
-                str(odir),
-                "--episodes",
-                str(a.eval_episodes),
-                "--seed",
-                str(a.eval_seed),
-            ]
-            rc, *_ = cb._run_logged(cmd, out / "ours-eval.log", cwd=ROOT, env=env)
-            if rc == 0 and (odir / "eval.json").is_file():
-                summary["ours"]["eval"] = cb._eval_brief(odir / "eval.json")
-            else:
-                print(f"our eval exited {rc}; see {out / 'ours-eval.log'}")
-            write()
-
-    t, o = summary.get("theirs", {}), summary.get("ours", {})
-    t_sps = t.get("steady_sps") or t.get("sps_after_compile")
-    if o.get("steady_sps") and t_sps:
-        summary["sps_ratio_ours_over_theirs"] = o["steady_sps"] / t_sps
-    if o.get("sps_after_compile") and t.get("sps_after_compile"):
-        summary["sps_after_compile_ratio_ours_over_theirs"] = (
-            o["sps_after_compile"] / t["sps_after_compile"]
+        summary["ours"] = cb.run_our_side(
+            our_command(a, frames, odir), odir, out / "ours.log", env, summarize
         )
-    write()
-    cb._print_summary(summary)
-    print(f"wrote {out / 'summary.json'}")
+        write()
+        if summary["ours"]["rc"] == 0 and a.eval_episodes:
+            cmd = cb.our_eval_cmd(odir, a.eval_episodes, a.eval_seed)
+            report = odir / "eval.json"
+            summary["ours"]["eval"] = cb.run_eval(cmd, report, out / "ours-eval.log", env, cb.ROOT)
+            write()
+    cb.finish_pair(summary, out)
 
 
 def cmd_theirs(a) -> None:

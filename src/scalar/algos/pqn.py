@@ -40,6 +40,19 @@ class QNetworkConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @classmethod
+    def of(cls, vec, config) -> QNetworkConfig:
+        """The network a QConfig describes on ``vec``'s observations and actions (PQN's
+        and PQN-RNN's: the recurrent one reads depth, hidden and norm for its encoder)."""
+        return cls(
+            vec.obs_dim,
+            vec.num_actions,
+            config.hidden,
+            config.depth,
+            config.norm,
+            config.norm_input,
+        )
+
 
 def normalise(norm: str, train: bool, name: str | None = None):
     """The hidden-layer normalisation named by ``norm`` (identity for ``none``)."""
@@ -111,14 +124,7 @@ class PQNLearner(QSkeleton):
 
     def __init__(self, env, config: QConfig, total_frames: int, vec=None):
         self.vec = make_vec(env, config.num_envs, vec)
-        self.network_config = QNetworkConfig(
-            self.vec.obs_dim,
-            self.vec.num_actions,
-            config.hidden,
-            config.depth,
-            config.norm,
-            config.norm_input,
-        )
+        self.network_config = QNetworkConfig.of(self.vec, config)
         self.network = QNetwork.from_config(self.network_config)
         self._reset_envs = jax.jit(self.vec.reset)
         super().__init__(config, total_frames)

@@ -12,7 +12,7 @@ last step only supplies the bootstrap.
 from __future__ import annotations
 
 import functools
-from dataclasses import asdict, dataclass
+from dataclasses import replace
 from typing import Any
 
 import flax.linen as nn
@@ -21,26 +21,11 @@ import jax.numpy as jnp
 from flax import struct
 
 from scalar.algos.ppo_fc import episode_of, make_vec
-from scalar.algos.pqn import Encoder, apply_train
+from scalar.algos.pqn import Encoder, QNetworkConfig, apply_train
 from scalar.rl.algorithm import Algorithm, Policy
 from scalar.rl.q_learning import QPAPER_RNN, QConfig, epsilon_greedy, q_lambda_targets, td_loss
 from scalar.rl.q_skeleton import QRollout, QSkeleton
 from scalar.rl.skeleton import Runner
-
-
-@dataclass(frozen=True)
-class RecurrentQConfig:
-    """Everything needed to rebuild a :class:`RecurrentQNetwork` from a checkpoint."""
-
-    obs_dim: int
-    num_actions: int
-    hidden: int = 512
-    depth: int = 1
-    norm: str = "layer_norm"
-    norm_input: bool = True
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 class ResettingLSTM(nn.Module):
@@ -76,7 +61,7 @@ class RecurrentQNetwork(nn.Module):
         return carry, nn.Dense(self.num_actions, name="q")(y)
 
     @classmethod
-    def from_config(cls, cfg: RecurrentQConfig) -> RecurrentQNetwork:
+    def from_config(cls, cfg: QNetworkConfig) -> RecurrentQNetwork:
         return cls(cfg.num_actions, cfg.hidden, cfg.depth, cfg.norm, cfg.norm_input)
 
 
@@ -118,14 +103,7 @@ class PQNRNNLearner(QSkeleton):
         if config.num_steps < 2:
             raise ValueError("PQN-RNN needs num_steps >= 2 (the last step only bootstraps)")
         self.vec = make_vec(env, config.num_envs, vec)
-        self.network_config = RecurrentQConfig(
-            self.vec.obs_dim,
-            self.vec.num_actions,
-            config.hidden,
-            config.depth,
-            config.norm,
-            config.norm_input,
-        )
+        self.network_config = QNetworkConfig.of(self.vec, config)
         self.network = RecurrentQNetwork.from_config(self.network_config)
         self._reset_envs = jax.jit(self.vec.reset)
         super().__init__(config, total_frames)
@@ -191,7 +169,7 @@ class PQNRNNLearner(QSkeleton):
         return loss, ({"td": loss, "q_taken": chosen.mean()}, batch_stats)
 
 
-def recurrent_greedy_policy(network_config: RecurrentQConfig, variables) -> Policy:
+def recurrent_greedy_policy(network_config: QNetworkConfig, variables) -> Policy:
     """A saved PQN-RNN's greedy policy; the carry is (LSTM state, last action) per env."""
     network = RecurrentQNetwork.from_config(network_config)
 
@@ -208,7 +186,7 @@ def recurrent_greedy_policy(network_config: RecurrentQConfig, variables) -> Poli
     return Policy(init, act)
 
 
-PQN_RNN_CPU = QConfig(**{**QPAPER_RNN.to_dict(), "num_envs": 256, "num_steps": 64, "hidden": 256})
+PQN_RNN_CPU = replace(QPAPER_RNN, num_envs=256, num_steps=64, hidden=256)
 """Sized for a 2-core laptop CPU: fewer envs, shorter sequences, narrower layers."""
 
 ALGORITHM = Algorithm(
@@ -216,6 +194,6 @@ ALGORITHM = Algorithm(
     config_type=QConfig,
     presets={"paper": QPAPER_RNN, "cpu": PQN_RNN_CPU},
     make_learner=PQNRNNLearner,
-    network_type=RecurrentQConfig,
+    network_type=QNetworkConfig,
     make_policy=recurrent_greedy_policy,
 )
