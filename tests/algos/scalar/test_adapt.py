@@ -37,6 +37,7 @@ def finished_run(tmp_path_factory):
     )
     run = RunDir.create(tmp_path_factory.mktemp("adapt") / "run", cfg.to_dict())
     train_scalar(cfg, run)
+    run.release()  # hand the run over, as the CLI does when training ends
     return run
 
 
