@@ -119,6 +119,7 @@ def _run_curriculum(cfg, run) -> None:
     from scalar.cli.progress import CurriculumView
     from scalar.experiments.sinks import JsonlSink, TensorBoardSink
     from scalar.rl.checkpoint import CheckpointError
+    from scalar.rl.skeleton import NonFiniteError
 
     jaxcache.enable()
     sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
@@ -131,7 +132,7 @@ def _run_curriculum(cfg, run) -> None:
         run.set_status("interrupted", **_progress_of(run))
         console.print(f"interrupted; resume with: scalar resume {run.path}")
         raise typer.Exit(130) from None
-    except (CheckpointError, ValueError) as err:  # an unreadable or mismatched library
+    except (CheckpointError, ValueError, NonFiniteError) as err:  # bad library, NaN update
         run.set_status("failed", error=str(err).splitlines()[0], **_progress_of(run))
         fail(f"{run.path}: {str(err).splitlines()[0]}")
     except Exception as err:

@@ -110,6 +110,7 @@ def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> N
     from scalar.experiments.baseline import train_baseline
     from scalar.experiments.sinks import JsonlSink, TensorBoardSink, WandbSink
     from scalar.rl.checkpoint import CheckpointError
+    from scalar.rl.skeleton import NonFiniteError
 
     jaxcache.enable()
     sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
@@ -124,8 +125,8 @@ def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> N
     except KeyboardInterrupt:
         console.print(f"interrupted; checkpoint saved; resume with: scalar resume {run.path}")
         raise typer.Exit(130) from None
-    except CheckpointError as err:
-        fail(str(err))
+    except (CheckpointError, NonFiniteError) as err:
+        fail(f"{run.path}: {err}")
     finally:
         for sink in sinks:
             sink.close()

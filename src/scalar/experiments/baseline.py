@@ -30,6 +30,7 @@ from scalar.rl.checkpoint import (
     write_checkpoint,
 )
 from scalar.rl.config import derive
+from scalar.rl.skeleton import check_finite
 
 
 @dataclass(frozen=True)
@@ -214,6 +215,7 @@ def train_baseline(
         for update in range(first_update + 1, derived.num_updates + 1):
             state, metrics = learner.update(state)
             metrics = jax.device_get(metrics)
+            check_finite(metrics, update)
             if compile_s is None:
                 compile_s = time.perf_counter() - start
             acc.add(metrics)

@@ -21,7 +21,14 @@ from flax import struct
 
 from scalar.rl.config import Derived, derive
 from scalar.rl.q_learning import QConfig, check_config, epsilon, make_q_optimizer
-from scalar.rl.skeleton import Runner, annealed_lr, episode_stats, minibatches, scale_by_lr
+from scalar.rl.skeleton import (
+    Runner,
+    annealed_lr,
+    episode_stats,
+    keep_if_finite,
+    minibatches,
+    scale_by_lr,
+)
 
 
 @struct.dataclass
@@ -132,10 +139,10 @@ class QSkeleton:
             "lr": lr,
             "loss": info,
         }
-        state = state.replace(
-            params=variables, opt_state=opt_state, key=key, update_step=state.update_step + 1
-        )
-        return state, metrics
+        new = state.replace(params=variables, opt_state=opt_state)
+        state, finite = keep_if_finite(new, state, info)
+        metrics["nonfinite"] = (~finite).astype(jnp.float32)
+        return state.replace(key=key, update_step=state.update_step + 1), metrics
 
     # -- required ---------------------------------------------------------------------
     def step(self, state, runner, key, eps):

@@ -172,6 +172,35 @@ def ppo_epochs(
     return params, opt_state, jax.tree.map(jnp.mean, infos)
 
 
+class NonFiniteError(RuntimeError):
+    """An update produced a non-finite loss or parameters (it was discarded)."""
+
+
+def keep_if_finite(new, old, loss: Any, fields=("params", "opt_state", "aux")):
+    """``new`` with ``fields`` taken from ``old`` unless the loss and the new parameters
+    are all finite; returns (state, finite). One NaN in a shared layer would reach
+    every expert, and the checkpoint after it, so such an update never lands."""
+    floats = [
+        x for x in jax.tree.leaves((loss, new.params)) if jnp.issubdtype(x.dtype, jnp.inexact)
+    ]
+    ok = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in floats]))
+    kept = {
+        f: jax.tree.map(lambda n, o: jnp.where(ok, n, o), getattr(new, f), getattr(old, f))
+        for f in fields
+        if hasattr(new, f)
+    }
+    return new.replace(**kept), ok
+
+
+def check_finite(metrics: dict, update: int) -> None:
+    """Host side: stop a run whose update came back non-finite (see ``keep_if_finite``)."""
+    if float(metrics.get("nonfinite", 0.0)):
+        raise NonFiniteError(
+            f"update {update} produced a non-finite loss or parameters; it was discarded, "
+            "nothing saved holds it (lower the learning rate or check the inputs)"
+        )
+
+
 def flatten_steps(tree: Any) -> Any:
     """(T, N, ...) leaves -> (T * N, ...)."""
     return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
@@ -280,8 +309,11 @@ class PPOSkeleton:
             cfg.num_minibatches,
             self.sequences,
         )
+        before = state
         state = self.after_epochs(state, params, opt_state, batch, after_key)
+        state, finite = keep_if_finite(state, before, loss)
         metrics = self.metrics(state, rollout, stats) | {"loss": loss._asdict(), "lr": lr}
+        metrics["nonfinite"] = (~finite).astype(jnp.float32)
         return state.replace(key=key, update_step=state.update_step + 1), metrics
 
     def learning_rates(self, state, lr):

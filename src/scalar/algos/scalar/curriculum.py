@@ -27,6 +27,7 @@ from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
 from scalar.planner import plan as make_plan
 from scalar.rl.config import PPOConfig, derive
+from scalar.rl.skeleton import check_finite
 from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
 from scalar.skills.compile import compile_skills, skill_index
 
@@ -207,6 +208,7 @@ def train_scalar(
         for _ in range(learner.derived.num_updates - skill_run.spent_updates):
             state, metrics = learner.update(state)
             metrics = jax.device_get(metrics)
+            check_finite(metrics, skill_run.spent_updates + 1)
             tracker.add(metrics)
             frames += learner.derived.frames_per_update
             skill_run.spent_updates += 1
