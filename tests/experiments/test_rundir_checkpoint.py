@@ -152,3 +152,21 @@ def test_an_empty_directory_or_a_stale_lock_is_a_fresh_run(tmp_path):
     (tmp_path / "b" / ".lock").write_text("123")
     RunDir.create(tmp_path / "b", {"algo": "x"}).release()
     assert json.loads((tmp_path / "b" / "status.json").read_text())["state"] == "running"
+
+
+@pytest.mark.parametrize(
+    "status, words",
+    [
+        ("[1, 2]", "a JSON list, not an object"),
+        ('"running"', "a JSON str"),
+        (b"\xff\xfe", "unreadable"),
+    ],
+)
+def test_run_files_of_the_wrong_kind_are_run_dir_errors(tmp_path, status, words):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text('{"algo": "ppo-fc"}')
+    target = run / "status.json"
+    target.write_bytes(status) if isinstance(status, bytes) else target.write_text(status)
+    with pytest.raises(RunDirError, match=words):
+        RunDir.open(run)

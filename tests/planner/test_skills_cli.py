@@ -122,3 +122,46 @@ def test_kb_schema(invoke) -> None:
     schema = json.loads(result.stdout)
     assert "wood" in schema["properties"]["gain"]["propertyNames"]["enum"]
     assert json.loads(invoke("kb", "schema").stdout)["title"] == "KnowledgeBase"
+
+
+def _hostile(tmp_path: Path, kind: str) -> str:
+    import os
+
+    path = tmp_path / f"{kind}.json"
+    if kind == "binary":
+        path.write_bytes(bytes(range(256)) * 4)
+    elif kind == "latin1":
+        path.write_bytes('{"env": "classic", "skills": [], "note": "caf\xe9"}'.encode("latin-1"))
+    elif kind == "huge_int":
+        path.write_text('{"env": "classic", "skills": [], "n": ' + "9" * 100_000 + "}")
+    elif kind == "deep":
+        path.write_text("[" * 10_000 + "]" * 10_000)
+    elif kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "directory":
+        path.mkdir()
+    elif kind == "big":
+        path.write_bytes(b" " * (9 * 1024 * 1024) + b"{}")
+    else:
+        return "/dev/zero"
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    "kind, words",
+    [
+        ("binary", "not UTF-8"),
+        ("latin1", "not UTF-8"),
+        ("huge_int", "not valid JSON"),
+        ("deep", "nested too deeply"),
+        ("fifo", "not a regular file"),
+        ("directory", "a directory"),
+        ("big", "larger than 8 MB"),
+        ("dev_zero", "not a regular file"),
+    ],
+)
+def test_kb_validate_hostile_files_are_one_line(invoke, tmp_path: Path, kind, words) -> None:
+    result = invoke("kb", "validate", _hostile(tmp_path, kind))
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and words in lines[0], result.stderr

@@ -138,10 +138,15 @@ class RunDir:
         return run
 
     def _read(self, name: str) -> dict:
+        file = self.path / name
         try:
-            return json.loads((self.path / name).read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise RunDirError(f"{self.path / name} is unreadable: {err}") from None
+            data = json.loads(file.read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError) as err:  # bad JSON, bad UTF-8, too deep
+            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise RunDirError(f"{file} is unreadable: {reason}") from None
+        if not isinstance(data, dict):
+            raise RunDirError(f"{file} is unreadable: a JSON {type(data).__name__}, not an object")
+        return data
 
     @property
     def config(self) -> dict:

@@ -11,6 +11,8 @@ Graph problems (cycles, unreachable goals) are the planner's job
 from __future__ import annotations
 
 import json
+import os
+import stat
 from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
@@ -283,21 +285,50 @@ def parse_kb(data: Any, source: str = "<kb>") -> KnowledgeBase:
     return kb
 
 
+MAX_KB_BYTES = 8 * 1024 * 1024
+"""Largest KB file read (the bundled ones are a few kB); more is refused unread."""
+
+
+def _read_bounded(source: Path) -> bytes:
+    """A regular file's bytes, at most MAX_KB_BYTES: a FIFO (which would block), a device
+    (``/dev/zero`` never ends) or a directory is refused before it is opened."""
+    mode = os.stat(source).st_mode
+    if not stat.S_ISREG(mode):
+        kind = "a directory" if stat.S_ISDIR(mode) else "not a regular file"
+        raise OSError(0, f"{kind}")
+    with open(source, "rb") as fh:
+        data = fh.read(MAX_KB_BYTES + 1)
+    if len(data) > MAX_KB_BYTES:
+        raise OSError(0, f"larger than {MAX_KB_BYTES // (1024 * 1024)} MB")
+    return data
+
+
 def read_kb_json(path: str | Path | Traversable) -> Any:
-    """The raw JSON of a KB file; a missing file or bad JSON raises KBError."""
+    """The raw JSON of a KB file; anything but a readable UTF-8 JSON file of sensible
+    size and depth raises KBError with one problem."""
     source = Path(path) if isinstance(path, str) else path
+
+    def fail(reason: str) -> KBError:
+        return KBError([Problem("$", reason)], str(path))
+
     try:
-        text = source.read_text(encoding="utf-8")
+        data = _read_bounded(source) if isinstance(source, Path) else source.read_bytes()
     except OSError as error:
         reason = error.strerror or type(error).__name__
-        raise KBError([Problem("$", f"cannot read file: {reason}")], str(path)) from None
+        raise fail(f"cannot read file: {reason}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise fail(f"not UTF-8 text (byte {error.start}); save the KB as UTF-8 JSON") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as error:
         where = f"line {error.lineno} column {error.colno}"
-        raise KBError(
-            [Problem("$", f"not valid JSON ({error.msg} at {where})")], str(path)
-        ) from None
+        raise fail(f"not valid JSON ({error.msg} at {where})") from None
+    except RecursionError:
+        raise fail("not valid JSON (nested too deeply)") from None
+    except ValueError as error:  # e.g. an integer past Python's digit limit
+        raise fail(f"not valid JSON ({str(error).splitlines()[0]})") from None
 
 
 def load_kb(path: str | Path | Traversable) -> KnowledgeBase:
