@@ -75,6 +75,9 @@ def test_plan_craftax_goals(invoke) -> None:
             "invalid KB",
         ),
         (("--goal", "collect_diamond", "--kb", str(KB_DIR / "cyclic.json")), "cannot reach"),
+        (("--goal", "wood>=" + "9" * 5000), "is too large"),
+        (("--goal", "Collect Wood(" + "9" * 100_000 + ")"), "is too large"),
+        (("--goal", "Collect Wood(10001)"), "at most 10,000"),
     ],
 )
 def test_plan_bad_input_is_one_line_and_exit_2(invoke, args, words: str) -> None:

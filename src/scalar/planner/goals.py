@@ -57,6 +57,17 @@ _AT_LEAST = re.compile(r"^\s*([A-Za-z_:0-9]+)\s*>=\s*([0-9]+)\s*$")
 _WITH_COUNT = re.compile(r"^(.*?)\s*\(\s*([0-9]+)\s*\)\s*$")
 
 
+MAX_GOAL_COUNT = 10_000
+"""Largest count a goal may ask for (Craftax's counts are single or double digits)."""
+
+
+def _count(digits: str) -> int:
+    if len(digits) > len(str(MAX_GOAL_COUNT)) or int(digits) > MAX_GOAL_COUNT:
+        shown = digits if len(digits) <= 12 else digits[:12] + "..."
+        raise GoalError(f"goal count {shown} is too large (at most {MAX_GOAL_COUNT:,})")
+    return int(digits)
+
+
 def parse_goal(text: str, kb: KnowledgeBase, registry: FactorRegistry) -> Goal:
     """Turn a goal string into a FactGoal or SkillGoal; GoalError with suggestions if none fits."""
     text = text.strip()
@@ -64,7 +75,7 @@ def parse_goal(text: str, kb: KnowledgeBase, registry: FactorRegistry) -> Goal:
     if alias is not None:
         return alias
     if (match := _AT_LEAST.match(text)) is not None:
-        factor, amount = match.group(1), int(match.group(2))
+        factor, amount = match.group(1), _count(match.group(2))
         if factor not in registry:
             try:
                 registry[factor]
@@ -82,7 +93,7 @@ def parse_goal(text: str, kb: KnowledgeBase, registry: FactorRegistry) -> Goal:
 def _skill_goal(text: str, kb: KnowledgeBase, registry: FactorRegistry) -> SkillGoal:
     name, n = text, 1
     if (match := _WITH_COUNT.match(text)) is not None:
-        name, n = match.group(1), int(match.group(2))
+        name, n = match.group(1), _count(match.group(2))
     by_lower = {s.skill_name.lower(): s.skill_name for s in kb.skills}
     if name.lower() in by_lower:
         return SkillGoal(by_lower[name.lower()], max(n, 1))
