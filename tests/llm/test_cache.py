@@ -6,6 +6,8 @@ import sqlite3
 import threading
 from dataclasses import replace
 
+import pytest
+
 from scalar.llm import Completion, Message, Request, ResponseCache, Usage, request_key
 
 REQUEST = Request(messages=(Message("system", "s"), Message("user", "u")))
@@ -71,3 +73,16 @@ def test_concurrent_writers_on_one_file(tmp_path):
     for thread in threads:
         thread.join()
     assert len(caches[0]) == 100 and caches[1].get("3-24").text == "24"
+
+
+@pytest.mark.parametrize(
+    "content", [b"this is not a database" * 100, b"SQLite format 3\x00" + b"\x00" * 100]
+)
+def test_a_corrupt_cache_file_is_one_clear_error(tmp_path, content):
+    from scalar.llm.cache import CacheError
+
+    path = tmp_path / "llm_cache.sqlite"
+    path.write_bytes(content)
+    with pytest.raises(CacheError, match="is unusable"):
+        ResponseCache(path)
+    assert path.read_bytes() == content  # left as it was

@@ -118,6 +118,7 @@ def _run_curriculum(cfg, run) -> None:
     from scalar.algos.scalar.curriculum import train_scalar
     from scalar.cli.progress import CurriculumView
     from scalar.experiments.sinks import JsonlSink, TensorBoardSink
+    from scalar.llm.base import LLMError
     from scalar.rl.checkpoint import CheckpointError
     from scalar.rl.skeleton import NonFiniteError
 
@@ -132,7 +133,7 @@ def _run_curriculum(cfg, run) -> None:
         run.set_status("interrupted", **_progress_of(run))
         console.print(f"interrupted; resume with: scalar resume {run.path}")
         raise typer.Exit(130) from None
-    except (CheckpointError, ValueError, NonFiniteError) as err:  # bad library, NaN update
+    except (CheckpointError, ValueError, NonFiniteError, LLMError) as err:  # bad library, NaN
         run.set_status("failed", error=str(err).splitlines()[0], **_progress_of(run))
         fail(f"{run.path}: {str(err).splitlines()[0]}")
     except Exception as err:

@@ -16,7 +16,7 @@ import time
 from contextlib import closing, suppress
 from pathlib import Path
 
-from scalar.llm.base import Completion, Request, Usage
+from scalar.llm.base import Completion, LLMError, Request, Usage
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS responses (
@@ -47,19 +47,30 @@ def request_key(provider: str, model: str, request: Request) -> str:
     return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
 
+class CacheError(LLMError):
+    """The cache file exists but is not a cache this code can read."""
+
+
 class ResponseCache:
     """``get``/``put`` completions by key in one SQLite file (parent dirs are created)."""
 
     def __init__(self, path: str | Path, timeout_s: float = 30.0) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._timeout_s = timeout_s
-        with closing(self._connect()) as conn, conn:
-            # WAL lets readers and a writer overlap; where the filesystem refuses it
-            # (no shared memory), the default rollback journal is still safe.
-            with suppress(sqlite3.OperationalError):
-                conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute(_SCHEMA)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with closing(self._connect()) as conn, conn:
+                # WAL lets readers and a writer overlap; where the filesystem refuses it
+                # (no shared memory), the default rollback journal is still safe.
+                with suppress(sqlite3.OperationalError):
+                    conn.execute("PRAGMA journal_mode=WAL")
+                conn.execute(_SCHEMA)
+                conn.execute("SELECT key, text, input_tokens, output_tokens, model FROM responses")
+        except (sqlite3.DatabaseError, OSError) as err:
+            raise CacheError(
+                f"LLM cache {self.path} is unusable ({err}); move it aside or name another "
+                "with --llm-cache"
+            ) from None
 
     def _connect(self) -> sqlite3.Connection:
         """A fresh connection per operation: safe across threads and processes."""
