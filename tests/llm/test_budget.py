@@ -41,9 +41,18 @@ def test_check_refuses_only_past_the_limit():
     budget.check("m", request(4, 1000))  # 0.0015 + 0.001 fits
 
 
-def test_no_limit_and_unpriced_models_never_refuse():
+def test_without_a_limit_nothing_is_refused():
     Budget(None, price_in=100.0, price_out=100.0).check("m", request(10**6, 10**6))
-    Budget(0.0).check("unpriced-local-model", request(10**6, 10**6))
+    Budget(None).check("unpriced-local-model", request(10**6, 10**6))
+
+
+def test_a_limit_refuses_a_model_with_no_price_unless_priced_explicitly():
+    with pytest.raises(BudgetExceeded, match="no price known for model 'llama3.1:8b'"):
+        Budget(5.0).check("llama3.1:8b", request(10, 10))
+    with pytest.raises(BudgetExceeded, match="--llm-price-in and --llm-price-out"):
+        Budget(5.0, price_in=1.0).check("llama3.1:8b", request(10, 10))  # half a price
+    Budget(5.0, price_in=0.0, price_out=0.0).check("llama3.1:8b", request(10, 10))  # free, said so
+    Budget(5.0).check("gpt-4o-2024-08-06", request(10, 10))  # in the table
 
 
 def test_phase_totals_count_hits_without_cost():

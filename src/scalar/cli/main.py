@@ -151,7 +151,7 @@ def _run_curriculum(cfg, run) -> None:
     console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
 
 
-def _llm_settings(spec, base_url, offline, budget_usd, cache):
+def _llm_settings(spec, base_url, offline, budget_usd, cache, price_in=None, price_out=None):
     """Check the --llm flags (and that a key exists) before anything is created."""
     from scalar.algos.scalar.run_analyst import LLMSettings
     from scalar.llm import default_llm_spec, missing_key, parse_llm_spec
@@ -163,12 +163,21 @@ def _llm_settings(spec, base_url, offline, budget_usd, cache):
         fail(str(err))
     if budget_usd is not None and budget_usd < 0:
         fail(f"--llm-budget-usd must be >= 0, got {budget_usd}")
+    for flag, value in (("--llm-price-in", price_in), ("--llm-price-out", price_out)):
+        if value is not None and value < 0:
+            fail(f"{flag} must be >= 0, got {value}")
     if provider != "none" and not offline:
         problem = missing_key(provider, base_url)
         if problem:
             fail(f"--llm {spec}: {problem}")
     return LLMSettings(
-        spec, base_url, offline, budget_usd, str(cache.absolute()) if cache else None
+        spec,
+        base_url,
+        offline,
+        budget_usd,
+        str(cache.absolute()) if cache else None,
+        price_in,
+        price_out,
     )
 
 
@@ -205,6 +214,10 @@ def train_cmd(
     llm_offline: bool = typer.Option(False, help="Replay from the LLM cache; never call."),
     llm_budget_usd: float | None = typer.Option(None, help="Refuse calls past this spend."),
     llm_cache: Path | None = typer.Option(None, help="LLM cache (default: RUN_DIR)."),
+    llm_price_in: float | None = typer.Option(
+        None, help="USD per 1M input tokens (a model the price table lacks)."
+    ),
+    llm_price_out: float | None = typer.Option(None, help="USD per 1M output tokens."),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -212,7 +225,9 @@ def train_cmd(
 
     if analysis_k <= 0:
         fail(f"--analysis-k must be > 0, got {analysis_k}")
-    settings = _llm_settings(llm, llm_base_url, llm_offline, llm_budget_usd, llm_cache)
+    settings = _llm_settings(
+        llm, llm_base_url, llm_offline, llm_budget_usd, llm_cache, llm_price_in, llm_price_out
+    )
     cfg = _scalar_config(
         env,
         goal,

@@ -267,6 +267,12 @@ def propose_command(
     llm_cache: Path | None = typer.Option(
         None, "--llm-cache", help="Response cache (default: OUT's name + .llm-cache.sqlite)."
     ),
+    llm_price_in: float | None = typer.Option(
+        None, "--llm-price-in", help="USD per 1M input tokens (a model the price table lacks)."
+    ),
+    llm_price_out: float | None = typer.Option(
+        None, "--llm-price-out", help="USD per 1M output tokens."
+    ),
     max_repairs: int = typer.Option(2, "--max-repairs", help="Repair turns per invalid answer."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --out."),
 ) -> None:
@@ -293,6 +299,8 @@ def propose_command(
             log_path=side["log"],
             offline=llm_offline,
             budget_usd=llm_budget_usd,
+            price_in=llm_price_in,
+            price_out=llm_price_out,
         )
         kb, report = _llm_proposal(env, tutorial, side, options, max_repairs)
     _write_atomic(side["report"], json.dumps(report, indent=2) + "\n")

@@ -3,8 +3,9 @@
 Before a call the client asks :meth:`Budget.check` with a pessimistic estimate (prompt
 characters / 4 in, ``max_tokens`` out); a call that could take spending past the limit
 is refused with :class:`BudgetExceeded` and never made. After the call the actual usage
-is recorded. Prices are USD per million tokens; models not in the table cost nothing
-unless priced with ``price_in``/``price_out`` (the ``--llm-price-in/out`` flags).
+is recorded. Prices are USD per million tokens, from the table by model prefix or
+from ``price_in``/``price_out`` (the ``--llm-price-in/--llm-price-out`` flags). With a
+limit set, a model that has no price is refused rather than counted as free.
 """
 
 from __future__ import annotations
@@ -74,6 +75,11 @@ class Budget:
         self.phases: dict[str, PhaseUsage] = {}
         self._lock = threading.Lock()
 
+    def priced(self, model: str) -> bool:
+        """Whether both prices of ``model`` are known (explicitly or from the table)."""
+        listed = any(model.startswith(prefix) for prefix in self.prices)
+        return listed or (self.price_in is not None and self.price_out is not None)
+
     def price(self, model: str) -> tuple[float, float]:
         """(input, output) USD per 1M tokens: explicit prices, else the longest matching
         prefix in the table (so dated snapshots match), else (0, 0)."""
@@ -99,6 +105,11 @@ class Budget:
     def check(self, model: str, request: Request) -> float:
         """Raise :class:`BudgetExceeded` unless the estimated call fits; return the estimate."""
         estimate = self.estimate(model, request)
+        if self.limit_usd is not None and not self.priced(model):
+            raise BudgetExceeded(
+                f"LLM budget: no price known for model {model!r}, so --llm-budget-usd cannot "
+                "bound its spend; give --llm-price-in and --llm-price-out (USD per 1M tokens)"
+            )
         if self.limit_usd is not None:
             spent = self.spent_usd
             if spent + estimate > self.limit_usd:

@@ -22,6 +22,9 @@ class LLMSettings:
     budget_usd: float | None = None
     cache: str | None = None
     """SQLite response cache; None: RUN_DIR/llm_cache.sqlite."""
+    price_in: float | None = None
+    """USD per 1M input tokens, for a model the price table lacks."""
+    price_out: float | None = None
 
 
 def build_analyst(
@@ -43,5 +46,7 @@ def build_analyst(
         log_path=run_path / "llm_calls.jsonl",
         offline=llm.offline,
         budget_usd=llm.budget_usd,
+        price_in=llm.price_in,
+        price_out=llm.price_out,
     )
     return CrossChecked(LLMAnalyst(client, registry), symbolic)
