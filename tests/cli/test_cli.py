@@ -84,6 +84,8 @@ def test_eval_random_policy_prints_json():
         (["baseline", "ppo-fc", "--preset", "huge"], "unknown preset 'huge'"),
         (["eval", "/nonexistent/run"], "not a run directory"),
         (["eval", "--episodes", "0", "x"], "--episodes must be >= 1"),
+        (["eval", "--random", "--out", "/tmp"], "is a directory"),
+        (["eval", "--random", "--out", "/no/such/dir/e.json"], "does not exist"),
         (["bench", "--env", "nope"], "unknown env 'nope'"),
     ],
 )

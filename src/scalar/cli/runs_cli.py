@@ -152,6 +152,9 @@ def eval_cmd(
         fail(f"--episodes must be >= 1, got {episodes}")
     if max_steps is not None and max_steps < 1:
         fail(f"--max-steps must be >= 1, got {max_steps}")
+    if out is not None and (out.is_dir() or not out.parent.is_dir()):
+        where = "is a directory" if out.is_dir() else "is in a directory that does not exist"
+        fail(f"--out {out} {where}; give a file name such as eval.json")
     from scalar.algos import entry
     from scalar.experiments.rundir import RunDir, RunDirError
     from scalar.rl.algorithm import UnknownAlgorithmError
