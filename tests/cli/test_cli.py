@@ -134,6 +134,13 @@ def test_history_lists_each_corrected_count(tmp_path):
     assert "lambda n: 2" in result.output and "success, 10 executions" in result.output
     result = runner.invoke(app, ["history", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "not a run directory" in result.output
+    # hand-edited or truncated versions are named and skipped; the good one still shows
+    (run / "specs" / "collect_wood.v1.json").write_text("[1, 2")
+    (run / "specs" / "collect_wood.v2.json").write_text('{"skill": "Collect Wood", "diff": 3}')
+    (run / "specs" / "collect_wood.v3.json").write_text('"just a string"')
+    result = runner.invoke(app, ["history", str(run)])
+    assert result.exit_code == 0, result.output
+    assert "skipped 3 unreadable version(s)" in result.output and "Place Table" in result.output
 
 
 def test_resume_refuses_a_run_another_process_owns(tmp_path):

@@ -346,7 +346,15 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
 
     if not (run_dir / "config.json").is_file():
         fail(f"{run_dir} is not a run directory (no config.json)")
-    rows = count_changes(run_dir)
+    skipped: list[str] = []
+    rows = count_changes(run_dir, skipped)
+    if skipped:
+        console.print(
+            f"skipped {len(skipped)} unreadable version(s) in {run_dir / 'specs'}: "
+            + ", ".join(skipped[:5])
+            + (" ..." if len(skipped) > 5 else ""),
+            soft_wrap=True,
+        )
     if not rows:
         console.print(f"no spec was revised in {run_dir}")
         return
