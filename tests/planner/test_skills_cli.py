@@ -143,6 +143,8 @@ def _hostile(tmp_path: Path, kind: str) -> str:
         os.mkfifo(path)
     elif kind == "directory":
         path.mkdir()
+    elif kind == "duplicate":
+        path.write_text('{"env": "classic", "skills": [{"skill_name": "A", "skill_name": "B"}]}')
     elif kind == "big":
         path.write_bytes(b" " * (9 * 1024 * 1024) + b"{}")
     else:
@@ -160,6 +162,7 @@ def _hostile(tmp_path: Path, kind: str) -> str:
         ("fifo", "not a regular file"),
         ("directory", "a directory"),
         ("big", "larger than 8 MB"),
+        ("duplicate", "duplicate key(s) 'skill_name'"),
         ("dev_zero", "not a regular file"),
     ],
 )

@@ -320,8 +320,18 @@ def read_kb_json(path: str | Path | Traversable) -> Any:
         text = data.decode("utf-8")
     except UnicodeDecodeError as error:
         raise fail(f"not UTF-8 text (byte {error.start}); save the KB as UTF-8 JSON") from None
+    duplicates: list[str] = []
+
+    def pairs(items: list[tuple[str, Any]]) -> dict:
+        seen: dict[str, Any] = {}
+        for key, value in items:
+            if key in seen:
+                duplicates.append(key)
+            seen[key] = value
+        return seen
+
     try:
-        return json.loads(text)
+        data = json.loads(text, object_pairs_hook=pairs)
     except json.JSONDecodeError as error:
         where = f"line {error.lineno} column {error.colno}"
         raise fail(f"not valid JSON ({error.msg} at {where})") from None
@@ -329,6 +339,10 @@ def read_kb_json(path: str | Path | Traversable) -> Any:
         raise fail("not valid JSON (nested too deeply)") from None
     except ValueError as error:  # e.g. an integer past Python's digit limit
         raise fail(f"not valid JSON ({str(error).splitlines()[0]})") from None
+    if duplicates:
+        names = ", ".join(repr(k) for k in dict.fromkeys(duplicates))
+        raise fail(f"duplicate key(s) {names} in one object (JSON would keep only the last)")
+    return data
 
 
 def load_kb(path: str | Path | Traversable) -> KnowledgeBase:
