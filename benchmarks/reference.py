@@ -497,6 +497,37 @@ def finish_pair(summary: dict, out: Path) -> None:
     print(f"wrote {out / 'summary.json'}")
 
 
+def add_run_args(c, env_ids=None) -> None:
+    """The compare flags every harness shares: what to run and where."""
+    c.add_argument("--env", default="classic", choices=list(env_ids or ENV_IDS))
+    c.add_argument("--frames", type=int, required=True)
+    c.add_argument("--preset", default="cpu", help="our preset; unset settings come from it")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--out", required=True)
+
+
+def add_pair_args(c, eval_seed: int = 12345) -> None:
+    """The compare flags every harness shares: evaluation, compile cache, which sides."""
+    c.add_argument("--eval-episodes", type=int, default=0, help="0: no evaluation")
+    c.add_argument("--eval-seed", type=int, default=eval_seed)
+    c.add_argument(
+        "--keep-jax-cache",
+        action="store_true",
+        help="let ours use its persistent compile cache (default off)",
+    )
+    c.add_argument("--skip-theirs", action="store_true")
+    c.add_argument("--skip-ours", action="store_true")
+
+
+def add_eval_args(e, eval_seed: int = 12345) -> None:
+    """The flags of every harness's ``eval`` (their params, our protocol)."""
+    e.add_argument("--env", default="classic", choices=list(ENV_IDS))
+    e.add_argument("--episodes", type=int, default=256)
+    e.add_argument("--seed", type=int, default=eval_seed)
+    e.add_argument("--max-steps", type=int, default=None)
+    e.add_argument("--out", default=None)
+
+
 # -- subcommands ------------------------------------------------------------------------
 def their_flags(a, frames: int) -> list[str]:
     """The flags their scripts get: our preset's PPO settings unless overridden."""
@@ -669,11 +700,7 @@ def main() -> None:
 
     c = sub.add_parser("compare", help="theirs then ours with matched settings")
     c.add_argument("--algo", choices=ALGOS, required=True)
-    c.add_argument("--env", default="classic", choices=list(ENV_IDS))
-    c.add_argument("--frames", type=int, required=True)
-    c.add_argument("--preset", default="cpu", help="our preset; unset PPO settings come from it")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--out", required=True)
+    add_run_args(c)
     for name, typ in (
         ("num-envs", int),
         ("num-steps", int),
@@ -714,15 +741,7 @@ def main() -> None:
         "{preset} {env} and every matched setting, e.g. {num_minibatches}",
     )
     c.add_argument("--ours-eval-cmd", default=DEFAULT_OURS_EVAL_CMD)
-    c.add_argument("--eval-episodes", type=int, default=0, help="0: no evaluation")
-    c.add_argument("--eval-seed", type=int, default=12345)
-    c.add_argument(
-        "--keep-jax-cache",
-        action="store_true",
-        help="let ours use its persistent compile cache (default off)",
-    )
-    c.add_argument("--skip-theirs", action="store_true")
-    c.add_argument("--skip-ours", action="store_true")
+    add_pair_args(c, eval_seed=12345)
     c.set_defaults(fn=cmd_compare)
 
     t = sub.add_parser("theirs", help="(their venv) train one reference script in-process")
@@ -737,11 +756,7 @@ def main() -> None:
     e.add_argument("--algo", choices=ALGOS, required=True)
     e.add_argument("--params", required=True, help="params.msgpack or orbax checkpoint dir")
     e.add_argument("--cb", default=str(DEFAULT_CB))
-    e.add_argument("--env", default="classic", choices=list(ENV_IDS))
-    e.add_argument("--episodes", type=int, default=256)
-    e.add_argument("--seed", type=int, default=12345)
-    e.add_argument("--max-steps", type=int, default=None)
-    e.add_argument("--out", default=None)
+    add_eval_args(e, eval_seed=12345)
     e.set_defaults(fn=cmd_eval)
 
     a = p.parse_args()

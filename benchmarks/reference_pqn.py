@@ -513,11 +513,7 @@ def main() -> None:
 
     c = sub.add_parser("compare", help="theirs then ours with matched settings")
     c.add_argument("--algo", choices=ALGOS, required=True)
-    c.add_argument("--env", default="classic", choices=list(ENV_IDS))
-    c.add_argument("--frames", type=int, required=True)
-    c.add_argument("--preset", default="cpu", help="our preset; unset settings come from it")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--out", required=True)
+    cb.add_run_args(c)
     for name, typ in (
         ("num-envs", int),
         ("num-steps", int),
@@ -551,15 +547,7 @@ def main() -> None:
         default=None,
         help="updates per metric record, both sides (default: our CLI's, about 16k frames)",
     )
-    c.add_argument("--eval-episodes", type=int, default=0, help="0: no evaluation")
-    c.add_argument("--eval-seed", type=int, default=0)
-    c.add_argument(
-        "--keep-jax-cache",
-        action="store_true",
-        help="let ours use its persistent compile cache (default off)",
-    )
-    c.add_argument("--skip-theirs", action="store_true")
-    c.add_argument("--skip-ours", action="store_true")
+    cb.add_pair_args(c, eval_seed=0)
     c.set_defaults(fn=cmd_compare)
 
     t = sub.add_parser("theirs", help="(their venv) train one purejaxql script in-process")
@@ -579,11 +567,7 @@ def main() -> None:
     e.add_argument("--params", required=True, help="params.msgpack written by `theirs`")
     e.add_argument("--meta", default=None, help="default: params.json beside --params")
     e.add_argument("--pjq", default=str(DEFAULT_PJQ))
-    e.add_argument("--env", default="classic", choices=list(ENV_IDS))
-    e.add_argument("--episodes", type=int, default=256)
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--max-steps", type=int, default=None)
-    e.add_argument("--out", default=None)
+    cb.add_eval_args(e, eval_seed=0)
     e.set_defaults(fn=cmd_eval)
 
     a = p.parse_args()

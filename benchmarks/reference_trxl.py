@@ -543,11 +543,7 @@ def main() -> None:
     sub = p.add_subparsers(dest="cmd", required=True)
 
     c = sub.add_parser("compare", help="theirs then ours with matched settings")
-    c.add_argument("--env", default="classic", choices=list(cb.ENV_IDS))
-    c.add_argument("--frames", type=int, required=True)
-    c.add_argument("--preset", default="cpu", help="our preset; unset settings come from it")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--out", required=True)
+    cb.add_run_args(c)
     for name, typ in (
         ("num-envs", int),
         ("num-steps", int),
@@ -587,15 +583,7 @@ def main() -> None:
         help="our --checkpoint-every (default: only the final checkpoint; theirs saves "
         "nothing mid-run); 0: our default",
     )
-    c.add_argument("--eval-episodes", type=int, default=0, help="0: no evaluation")
-    c.add_argument("--eval-seed", type=int, default=12345)
-    c.add_argument(
-        "--keep-jax-cache",
-        action="store_true",
-        help="let ours use its persistent compile cache (default off)",
-    )
-    c.add_argument("--skip-theirs", action="store_true")
-    c.add_argument("--skip-ours", action="store_true")
+    cb.add_pair_args(c, eval_seed=12345)
     c.set_defaults(fn=cmd_compare)
 
     t = sub.add_parser("theirs", help="(their venv) train their trainer in-process")
@@ -610,11 +598,7 @@ def main() -> None:
     e.add_argument("--params", required=True, help="params.msgpack from `theirs`")
     e.add_argument("--meta", default=None, help="default: params.json beside --params")
     e.add_argument("--trxl", default=str(DEFAULT_TRXL))
-    e.add_argument("--env", default="classic", choices=list(cb.ENV_IDS))
-    e.add_argument("--episodes", type=int, default=256)
-    e.add_argument("--seed", type=int, default=12345)
-    e.add_argument("--max-steps", type=int, default=None)
-    e.add_argument("--out", default=None)
+    cb.add_eval_args(e, eval_seed=12345)
     e.set_defaults(fn=cmd_eval)
 
     a = p.parse_args()
