@@ -28,10 +28,11 @@ from scalar.rl.transformer_xl import (
     TransformerXLConfig,
     TXLMemory,
     advance,
-    chunk_caches,
     chunk_counts,
     empty_memory,
+    recompute_chunks,
 )
+from scalar.rl.transformer_xl import refresh as refresh_memory
 
 
 @dataclass(frozen=True)
@@ -132,8 +133,9 @@ def act_step(network, params, memory: TXLMemory, obs):
 
 def refresh(network, params, memory: TXLMemory) -> TXLMemory:
     """``memory`` with keys and values recomputed from its inputs under ``params``."""
-    keys, values = network.apply(params, memory.cache, method=TRXLActorCritic.memory_kv)
-    return memory.replace(keys=keys, values=values)
+    return refresh_memory(
+        lambda cache: network.apply(params, cache, method=TRXLActorCritic.memory_kv), memory
+    )
 
 
 class PPOTRXLLearner(PPOSkeleton):
@@ -201,23 +203,18 @@ class PPOTRXLLearner(PPOSkeleton):
 
     def forward_chunks(self, params, steps: TRXLSteps, start):
         """Recompute a minibatch of sequences chunk by chunk: (logits (T, B, A), values (T, B))."""
-        g = self.config.window_grad
-        to_bt = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (T, B, ...) -> (B, T, ...)
-        inputs = to_bt(steps.inputs)
-        b, t = inputs.shape[:2]
-        caches = chunk_caches(start, inputs, g)  # (C, B, M, L, E)
-        counts = chunk_counts(to_bt(steps.count), g)  # (C, B, G)
-        obs = to_bt(steps.ppo.obs)
-        obs = jnp.swapaxes(obs.reshape(b, t // g, g, -1), 0, 1)  # (C, B, G, D)
+        to_bt = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (T, B, ...) <-> (B, T, ...)
 
         def chunk(o, cache, n):
             keys, values = self.network.apply(params, cache, method=TRXLActorCritic.memory_kv)
             logits, value, _ = self.network.apply(params, o, keys, values, n)
             return logits, value
 
-        logits, values = jax.vmap(chunk)(obs, caches, counts)  # (C, B, G, ...)
-        logits = jnp.swapaxes(logits, 0, 1).reshape(b, t, -1)
-        values = jnp.swapaxes(values, 0, 1).reshape(b, t)
+        g = self.config.window_grad
+        counts = chunk_counts(to_bt(steps.count), g)  # (C, B, G)
+        logits, values = recompute_chunks(
+            chunk, start, to_bt(steps.inputs), to_bt(steps.ppo.obs), g, counts
+        )
         return to_bt(logits), to_bt(values)
 
     def loss(self, state, params, minibatch):

@@ -176,14 +176,25 @@ class NonFiniteError(RuntimeError):
     """An update produced a non-finite loss or parameters (it was discarded)."""
 
 
+def all_finite(tree: Any) -> jnp.ndarray:
+    """Whether every float in ``tree`` is finite (a scalar bool)."""
+    floats = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in floats]))
+
+
+def finite_or(new, old, loss: Any):
+    """(``new`` if the loss and ``new``'s floats are all finite, else ``old``; finite).
+
+    ``new`` and ``old`` are trees of one structure. One NaN in a shared layer would
+    reach every expert, and the checkpoint after it, so such an update never lands."""
+    ok = all_finite((loss, new))
+    return jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old), ok
+
+
 def keep_if_finite(new, old, loss: Any, fields=("params", "opt_state", "aux")):
     """``new`` with ``fields`` taken from ``old`` unless the loss and the new parameters
-    are all finite; returns (state, finite). One NaN in a shared layer would reach
-    every expert, and the checkpoint after it, so such an update never lands."""
-    floats = [
-        x for x in jax.tree.leaves((loss, new.params)) if jnp.issubdtype(x.dtype, jnp.inexact)
-    ]
-    ok = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in floats]))
+    are all finite; returns (state, finite)."""
+    ok = all_finite((loss, new.params))
     kept = {
         f: jax.tree.map(lambda n, o: jnp.where(ok, n, o), getattr(new, f), getattr(old, f))
         for f in fields
@@ -296,12 +307,11 @@ class PPOSkeleton:
         lr = annealed_lr(
             self.ppo_hyper(state).lr, state.update_step, self.derived.num_updates, cfg.anneal_lr
         )
-        params, opt_state = self.trainable(state)
+        trained = self.trainable(state)
         params, opt_state, loss = ppo_epochs(
             lambda p, mb: self.loss(state, p, mb),
             self.tx,
-            params,
-            opt_state,
+            *trained,
             batch,
             self.learning_rates(state, lr),
             epoch_key,
@@ -309,9 +319,10 @@ class PPOSkeleton:
             cfg.num_minibatches,
             self.sequences,
         )
-        before = state
+        # Guard only what the epochs trained (for SCALAR, the plan's experts), not the
+        # whole state: a discarded update writes the trained values back unchanged.
+        (params, opt_state), finite = finite_or((params, opt_state), trained, loss)
         state = self.after_epochs(state, params, opt_state, batch, after_key)
-        state, finite = keep_if_finite(state, before, loss)
         metrics = self.metrics(state, rollout, stats) | {"loss": loss._asdict(), "lr": lr}
         metrics["nonfinite"] = (~finite).astype(jnp.float32)
         return state.replace(key=key, update_step=state.update_step + 1), metrics

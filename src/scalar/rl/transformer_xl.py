@@ -259,6 +259,29 @@ def chunk_caches(start: jnp.ndarray, inputs: jnp.ndarray, chunk: int) -> jnp.nda
     return jnp.stack([history[:, s : s + memory_len] for s in starts])
 
 
+def recompute_chunks(fn, start, inputs, obs, chunk: int, *per_chunk):
+    """Recompute a minibatch of sequences chunk by chunk, with gradient.
+
+    ``fn(obs (N, G, D), cache (N, M, L, E), *args)`` runs one chunk against the window
+    cached before it; it is vmapped over the rollout's C chunks. ``start`` (N, M, L, E)
+    is the memory at the rollout's start, ``inputs`` (N, T, L, E) the layer inputs
+    recorded while acting, ``obs`` (N, T, D), and each of ``per_chunk`` is (C, N, ...).
+    Returns ``fn``'s outputs laid out (N, T, ...).
+    """
+    n, t = obs.shape[:2]
+    caches = chunk_caches(start, inputs, chunk)  # (C, N, M, L, E)
+    chunks = jnp.swapaxes(obs.reshape(n, t // chunk, chunk, -1), 0, 1)  # (C, N, G, D)
+    out = jax.vmap(fn)(chunks, caches, *per_chunk)  # (C, N, G, ...)
+    return jax.tree.map(lambda y: jnp.swapaxes(y, 0, 1).reshape((n, t) + y.shape[3:]), out)
+
+
+def refresh(memory_kv, memory: TXLMemory) -> TXLMemory:
+    """``memory`` with keys and values recomputed from its cached inputs by
+    ``memory_kv(cache) -> (keys, values)`` (the current parameters')."""
+    keys, values = memory_kv(memory.cache)
+    return memory.replace(keys=keys, values=values)
+
+
 def restore_windows(count, restart, chunk: int, memory_len: int):
     """Attention layouts for training chunks of a rollout in which memories were restored.
 

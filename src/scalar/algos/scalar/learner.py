@@ -145,9 +145,9 @@ class ScalarLearner(PPOSkeleton):
         self.ppo, self.scalar = ppo, scalar
         vec = vec or VecEnv(env, ppo.num_envs)
         self.chain = ChainEnv(vec, scalar.max_plan)
-        self.network_config = moe_config(scalar, vec.obs_dim, vec.num_actions, ppo.hidden)
-        self.net = self.make_net(vec)
+        self.net = self.make_net(vec, moe_config(scalar, vec.obs_dim, vec.num_actions, ppo.hidden))
         self.network_config = self.net.moe
+        """The routed experts' layout (for SCALAR-TRXL, over the transformer's features)."""
         self.compact = replace(self.network_config, max_skills=self.network_config.max_active)
         """The plan's experts only: what each PPO update trains."""
         self._reset_chain = jax.jit(self.chain.reset)
@@ -156,10 +156,11 @@ class ScalarLearner(PPOSkeleton):
     memory_restores = False
     """Whether frontier snapshots hold the agent's memory (SCALAR-TRXL)."""
 
-    def make_net(self, vec):
+    def make_net(self, vec, moe: MoEConfig):
+        """The acting network, given the experts' layout over the observation."""
         if self.scalar.backbone != "fc":
             raise ValueError(f"backbone {self.scalar.backbone!r} needs its own learner")
-        return FCSkillNet(self.network_config)
+        return FCSkillNet(moe)
 
     def frontier_template(self):
         """The agent memory a fresh frontier holds (saved beside env states), or ()."""

@@ -29,6 +29,7 @@ from scalar.rl.transformer_xl import (
     TransformerXLConfig,
     advance,
     empty_memory,
+    refresh,
 )
 
 BACKBONES = ("fc", "trxl")
@@ -147,8 +148,7 @@ class TRXLSkillNet:
 
     def refresh(self, params, memory):
         """``memory`` with keys and values recomputed from its inputs under ``params``."""
-        keys, values = self.memory_kv(params["backbone"], memory.cache)
-        return memory.replace(keys=keys, values=values)
+        return refresh(lambda cache: self.memory_kv(params["backbone"], cache), memory)
 
 
 def make_skill_net(moe: MoEConfig, backbone: BackboneConfig | None = None):

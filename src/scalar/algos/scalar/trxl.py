@@ -27,11 +27,11 @@ from flax import struct
 
 from scalar.algos.ppo_trxl import TRXLConfig, check_trxl
 from scalar.algos.scalar.learner import ScalarLearner, ScalarState
-from scalar.algos.scalar.moe import active_experts, apply_moe
+from scalar.algos.scalar.moe import MoEConfig, active_experts, apply_moe
 from scalar.algos.scalar.network import BackboneConfig, TRXLSkillNet, trxl_heads
 from scalar.rl.ppo import Batch, ppo_loss
 from scalar.rl.skeleton import Rollout
-from scalar.rl.transformer_xl import chunk_caches, chunk_counts, restore_windows
+from scalar.rl.transformer_xl import chunk_counts, recompute_chunks, restore_windows
 
 
 @struct.dataclass
@@ -76,9 +76,9 @@ class ScalarTRXLLearner(ScalarLearner):
         self.memory_restores = bool(memory_restores)
         super().__init__(env, ppo, scalar, frames_per_skill, vec)
 
-    def make_net(self, vec):
+    def make_net(self, vec, moe: MoEConfig):
         backbone = BackboneConfig("trxl", vec.obs_dim, self.ppo.backbone().to_dict())
-        return TRXLSkillNet(trxl_heads(self.network_config, self.ppo.embed), backbone)
+        return TRXLSkillNet(trxl_heads(moe, self.ppo.embed), backbone)
 
     # -- the rollout --------------------------------------------------------------------
     def runner_of(self, state: ScalarState) -> TRXLRunner:
@@ -151,12 +151,8 @@ class ScalarTRXLLearner(ScalarLearner):
         start, frontiers = starts
         g, m = self.ppo.window_grad, self.ppo.memory_len
         rec = steps.record
-        to_bt = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (T, B, ...) -> (B, T, ...)
-        inputs = to_bt(rec.inputs)
-        b, t = inputs.shape[:2]
-        caches = chunk_caches(start, inputs, g)  # (C, B, M, L, E)
-        obs = to_bt(steps.ppo.obs)
-        obs = jnp.swapaxes(obs.reshape(b, t // g, g, -1), 0, 1)  # (C, B, G, D)
+        to_bt = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731  (T, B, ...) <-> (B, T, ...)
+        b, t = steps.skill.shape[1], steps.skill.shape[0]
         backbone = params["backbone"]
         net = self.net
         if self.memory_restores:
@@ -167,18 +163,18 @@ class ScalarTRXLLearner(ScalarLearner):
                 keys, values = net.memory_kv(backbone, jnp.concatenate([front, cache], axis=1))
                 return net.features(backbone, o, keys, values, None, (vis, dist))[0]
 
-            x = jax.vmap(chunk)(obs, caches, saved, visible, distances)  # (C, B, G, E)
+            per_chunk = (saved, visible, distances)
             kept = ~_lost(to_bt(rec.restart), to_bt(rec.restored), to_bt(rec.saved), g)
         else:
-            counts = chunk_counts(to_bt(rec.count), g)  # (C, B, G)
 
             def chunk(o, cache, n):
                 keys, values = net.memory_kv(backbone, cache)
                 return net.features(backbone, o, keys, values, n)[0]
 
-            x = jax.vmap(chunk)(obs, caches, counts)
+            per_chunk = (chunk_counts(to_bt(rec.count), g),)  # (C, B, G)
             kept = jnp.ones((b, t), bool)
-        x = jnp.swapaxes(x, 0, 1).reshape(b * t, -1)  # (B*T, E), env-major
+        x = recompute_chunks(chunk, start, to_bt(rec.inputs), to_bt(steps.ppo.obs), g, *per_chunk)
+        x = x.reshape(b * t, -1)  # (B*T, E), env-major
         skill = to_bt(steps.skill).reshape(-1)
         logits, values = apply_moe(params["heads"], x, skill, self.compact)
         back = lambda y: to_bt(y.reshape((b, t) + y.shape[1:]))  # noqa: E731 -> (T, B, ...)
