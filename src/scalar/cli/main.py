@@ -35,6 +35,7 @@ def _scalar_config(
     llm,
     backbone="fc",
     settings=(),
+    memory_restores=True,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -55,6 +56,8 @@ def _scalar_config(
         fail(f"--backbone must be fc or trxl, got {backbone!r}")
     if shared_layers is None:
         shared_layers = 1 if backbone == "fc" else 0
+    if backbone == "fc" and not memory_restores:
+        fail("--no-memory-restores applies to SCALAR-TRXL (--backbone trxl) only")
     if backbone == "trxl" and shared_layers != 0:
         fail("--shared-layers: SCALAR-TRXL shares the whole transformer (only 0 applies)")
     if not 0 <= shared_layers <= 3:
@@ -72,7 +75,9 @@ def _scalar_config(
             from scalar.algos.ppo_trxl import check_trxl
 
             check_trxl(ppo)
-            scalar = ScalarConfig(shared_layers=0, depth=2, backbone="trxl")
+            scalar = ScalarConfig(
+                shared_layers=0, depth=2, backbone="trxl", memory_restores=memory_restores
+            )
         else:
             scalar = ScalarConfig(shared_layers=shared_layers)
         derive(ppo, frames_per_skill)
@@ -196,6 +201,11 @@ def train_cmd(
     shared_layers: int | None = typer.Option(
         None, help="Hidden layers shared by all skills (0-3; default 1 for fc, 0 for trxl)."
     ),
+    memory_restores: bool = typer.Option(
+        True,
+        "--memory-restores/--no-memory-restores",
+        help="SCALAR-TRXL: restore the agent's memory with each frontier (off: empty memory).",
+    ),
     num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
     hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
     overrides: list[str] = typer.Option(
@@ -244,6 +254,7 @@ def train_cmd(
         settings,
         backbone,
         tuple(overrides),
+        memory_restores,
     )
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())

@@ -8,13 +8,14 @@ block and mob type within a fixed L1 radius (paper Appendix D.1).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import cached_property
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from scalar.envs.recipes import Recipes, RecipeTable, recipes_from_dict
 from scalar.symbolic.nearest import (
     nearest_of_types,
     nearest_points,
@@ -40,12 +41,27 @@ class EnvConfig:
     """How many nearest instances per block/mob type enter the observation."""
     reset_ratio: int = 16
     """Optimistic resets: one fresh world per this many envs per step (batch wrapper)."""
+    recipes: Recipes | None = None
+    """Crafting and placing recipes that differ from the game's (``scalar.envs.recipes``);
+    None: the game's own. config.json holds them as ``Recipes.to_dict()``."""
 
     def __post_init__(self) -> None:
         if self.name not in ENV_NAMES:
             raise ValueError(f"unknown env {self.name!r}; choose one of {', '.join(ENV_NAMES)}")
         if self.radius < 1 or self.k_nearest < 1 or self.reset_ratio < 1:
             raise ValueError("radius, k_nearest and reset_ratio must be >= 1")
+        if self.recipes is not None and not isinstance(self.recipes, Recipes):
+            # from config.json; a RecipeError (a ValueError) names the bad field
+            object.__setattr__(self, "recipes", recipes_from_dict(self.recipes, self.name))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["recipes"] = self.recipes.to_dict() if self.recipes is not None else None
+        return d
+
+    @property
+    def changed_recipes(self) -> bool:
+        return self.recipes is not None and bool(self.recipes.changes)
 
 
 class Observed(NamedTuple):
@@ -66,6 +82,18 @@ class CraftaxEnv:
         self.params = self._env.default_params
         self.registry: FactorRegistry = get_registry(self.config.name)
         self.classic = self.config.name == "classic"
+        self._recipes = None
+        if self.config.changed_recipes:
+            if self.classic:
+                from craftax.craftax_classic.constants import Action
+                from craftax.craftax_classic.game_logic import craftax_step
+            else:
+                from craftax.craftax.constants import Action
+                from craftax.craftax.game_logic import craftax_step
+            ids = {a.name: a.value for a in Action}
+            self._recipes = RecipeTable(self.config.recipes, self.name, ids, self.num_actions)
+            self._noop = Action.NOOP.value
+            self._game_step = craftax_step
 
     def __hash__(self) -> int:
         return hash(self.config)
@@ -112,8 +140,22 @@ class CraftaxEnv:
 
     def step(self, key: jax.Array, state, action: jax.Array):
         """(base_obs, state, reward, done); Craftax's all-achievement reward."""
+        if self._recipes is not None:
+            return self._step_changed(key, state, action)
         obs, state, reward, done, _ = self._env.step_env(key, state, action, self.params)
         return obs, state, reward.astype(jnp.float32), done
+
+    def _step_changed(self, key, state, action):
+        """Craftax's step with the changed recipes around it (see ``scalar.envs.recipes``);
+        the observation is rendered once, from the corrected state."""
+        table = self._recipes
+        stepped, inventory = table.before(state, action, self._noop)
+        state, reward = self._game_step(
+            key, state, stepped, self.params, self._env.static_env_params
+        )
+        state = table.after(state, action, inventory)
+        done = self._env.is_terminal(state, self.params)
+        return self._env.get_obs(state), state, reward.astype(jnp.float32), done
 
     def achievements(self, state) -> jnp.ndarray:
         """(num_achievements,) bool, in registry order."""

@@ -58,7 +58,7 @@ class BaselineRunConfig:
     def to_dict(self) -> dict:
         return {
             "algo": self.algo,
-            "env": asdict(self.env),
+            "env": self.env.to_dict(),
             "config": config_to_dict(self.config),
             "frames": self.frames,
             "seed": self.seed,
@@ -191,7 +191,7 @@ def train_baseline(
         meta = {
             "algo": algorithm.name,
             "network": learner.network_config.to_dict(),
-            "env": asdict(cfg.env),
+            "env": cfg.env.to_dict(),
             "frames": update * derived.frames_per_update,
             "update": update,
         }

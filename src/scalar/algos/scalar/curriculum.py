@@ -57,6 +57,7 @@ class TrainRunConfig:
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        d["env"] = self.env.to_dict()
         d["algo"] = "scalar"
         d["derived"] = asdict(derive(self.ppo, self.frames_per_skill))
         return d
@@ -91,9 +92,11 @@ class TrainRunConfig:
 
 def make_learner(env, ppo: PPOConfig, scalar: ScalarConfig, frames_per_skill: int, reset_prob):
     """SCALAR-FC's or SCALAR-TRXL's learner, as ``scalar.backbone`` says. SCALAR-TRXL
-    saves memories with frontiers whenever restores can happen (``reset_prob`` > 0)."""
+    saves memories with frontiers whenever restores can happen (``reset_prob`` > 0),
+    unless ``scalar.memory_restores`` is off."""
     if scalar.backbone == "trxl":
-        return ScalarTRXLLearner(env, ppo, scalar, frames_per_skill, memory_restores=reset_prob > 0)
+        restores = scalar.memory_restores and reset_prob > 0
+        return ScalarTRXLLearner(env, ppo, scalar, frames_per_skill, memory_restores=restores)
     return ScalarLearner(env, ppo, scalar, frames_per_skill)
 
 

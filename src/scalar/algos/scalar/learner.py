@@ -70,6 +70,10 @@ class ScalarConfig:
     backbone: str = "fc"
     """``fc`` (SCALAR-FC) or ``trxl`` (SCALAR-TRXL: a shared Transformer-XL before the
     experts, whose sizes are the PPO config's, a TRXLConfig)."""
+    memory_restores: bool = True
+    """SCALAR-TRXL with restores: a frontier snapshot holds the agent's memory beside the
+    env state and both are restored. False restores the env with an empty memory (the
+    ablation). Ignored by SCALAR-FC and when the restore probability is 0."""
 
     def to_dict(self) -> dict:
         return asdict(self)
