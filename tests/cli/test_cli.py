@@ -69,6 +69,24 @@ def test_eval_writes_rates_with_standard_errors(tiny_run):
     assert len(data["achievements"]) == 22
 
 
+def test_recipes_are_recorded_and_honoured_by_baseline_and_eval(tmp_path):
+    out = tmp_path / "changed"
+    args = ["baseline", "ppo-fc", "--frames", "512", "--num-envs", "8", "--hidden", "16"]
+    result = runner.invoke(app, [*args, "--recipes", "table_3_wood", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    recipes = json.loads((out / "config.json").read_text())["env"]["recipes"]
+    assert recipes == {
+        "name": "table_3_wood",
+        "recipes": {"PLACE_TABLE": {"requires": {"wood": 3}, "consumes": {"wood": 3}}},
+    }
+    evaluate = ["eval", str(out), "--episodes", "2", "--max-steps", "20"]
+    assert runner.invoke(app, evaluate).exit_code == 0
+    assert json.loads((out / "eval.json").read_text())["recipes"]["name"] == "table_3_wood"
+    result = runner.invoke(app, [*evaluate, "--recipes", "none"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "eval.json").read_text())["recipes"] is None
+
+
 def test_eval_random_policy_prints_json():
     result = runner.invoke(app, ["eval", "--random", "--episodes", "3", "--max-steps", "20"])
     assert result.exit_code == 0, result.output
@@ -87,6 +105,10 @@ def test_eval_random_policy_prints_json():
         (["eval", "--random", "--out", "/tmp"], "is a directory"),
         (["eval", "--random", "--out", "/no/such/dir/e.json"], "does not exist"),
         (["bench", "--env", "nope"], "unknown env 'nope'"),
+        (["baseline", "ppo-fc", "--recipes", "table_9_wood"], "not a variant"),
+        (["baseline", "ppo-fc", "--recipes", "/no/such.json"], "no such file"),
+        (["train", "--goal", "place_table", "--recipes", "/no/such.json"], "no such file"),
+        (["eval", "--random", "--recipes", "iron_sword_9"], "not a variant"),
     ],
 )
 def test_bad_input_is_one_clear_line_and_exit_2(args, message):

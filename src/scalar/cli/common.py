@@ -26,6 +26,24 @@ def check_env(env: str) -> str:
     return env
 
 
+RECIPES_HELP = (
+    "Crafting recipes: a variant (table_3_wood, iron_pickaxe_2_iron, iron_pickaxe_2_wood, "
+    "iron_sword_3_iron), a JSON recipe table, or none (the game's)."
+)
+
+
+def parse_recipes(spec: str | None, env: str):
+    """``--recipes``: the Recipes it names (None: the game's), or fail with one line."""
+    from scalar.envs.recipes import RecipeError, load_recipes
+
+    if spec is None:
+        return None
+    try:
+        return load_recipes(spec, env)
+    except RecipeError as err:
+        fail(str(err) if str(err).startswith("--recipes") else f"--recipes {spec}: {err}")
+
+
 def _sigterm_as_interrupt() -> None:
     """Treat SIGTERM (kill, timeout, a cluster scheduler) like Ctrl-C: mark the run."""
     import signal

@@ -9,7 +9,15 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from scalar.cli.common import _default_out, _sigterm_as_interrupt, check_env, console, fail
+from scalar.cli.common import (
+    RECIPES_HELP,
+    _default_out,
+    _sigterm_as_interrupt,
+    check_env,
+    console,
+    fail,
+    parse_recipes,
+)
 
 app = typer.Typer(
     help="SCALAR: LLM-proposed, RL-trained, composable skills for Craftax.",
@@ -36,6 +44,7 @@ def _scalar_config(
     backbone="fc",
     settings=(),
     memory_restores=True,
+    recipes=None,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -82,7 +91,7 @@ def _scalar_config(
             scalar = ScalarConfig(shared_layers=shared_layers)
         derive(ppo, frames_per_skill)
         cfg = TrainRunConfig(
-            EnvConfig(name=env),
+            EnvConfig(name=env, recipes=parse_recipes(recipes, env)),
             ppo,
             scalar,
             goal,
@@ -228,6 +237,9 @@ def train_cmd(
         None, help="USD per 1M input tokens (a model the price table lacks)."
     ),
     llm_price_out: float | None = typer.Option(None, help="USD per 1M output tokens."),
+    recipes: str | None = typer.Option(
+        None, help=RECIPES_HELP + " The KB is not told: analysis must find the change."
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -255,6 +267,7 @@ def train_cmd(
         backbone,
         tuple(overrides),
         memory_restores,
+        recipes,
     )
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())
@@ -316,8 +329,12 @@ def analyze_cmd(
     run_dir: Path = typer.Argument(..., help="A SCALAR run with trained skills."),
     rounds: int = typer.Option(4, help="Recording rounds of the plan (256 steps each)."),
     seed: int = typer.Option(0, help="Seed of the recorded worlds."),
+    recipes: str | None = typer.Option(
+        None, help=RECIPES_HELP + " Record in this changed game (default: the run's recipes)."
+    ),
 ) -> None:
-    """Trajectory analysis after training (online adaptation): revise the library's specs."""
+    """Trajectory analysis after training (online adaptation): revise the library's specs
+    from executions, then replan; with --recipes, in a game whose recipes changed."""
     from scalar import jaxcache
     from scalar.algos import entry
     from scalar.algos.scalar.adapt import analyze_run
@@ -330,12 +347,14 @@ def analyze_cmd(
         run = RunDir.open(run_dir)
         if entry(run.algo).kind != "skills":
             fail(f"{run_dir} is not a SCALAR run (algo: {run.algo}); analysis reviews skills")
+        game = run.config.get("env", {}).get("name", "classic")
+        changed = {"recipes": parse_recipes(recipes, game)} if recipes is not None else {}
         if not (run.path / "library" / "meta.json").is_file():
             fail(f"{run_dir} has no skill library yet")
         jaxcache.enable()
         run.acquire()  # analysis rewrites the library: not while the run trains
         try:
-            revisions = analyze_run(run, rounds=rounds, seed=seed)
+            revisions = analyze_run(run, rounds=rounds, seed=seed, **changed)
         finally:
             run.release()
     except (RunDirError, ValueError, LLMError) as err:

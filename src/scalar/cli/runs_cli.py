@@ -8,11 +8,21 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
+from typing import NamedTuple
 
 import typer
 
-from scalar.cli.common import _default_out, _sigterm_as_interrupt, check_env, console, fail
+from scalar.cli.common import (
+    RECIPES_HELP,
+    _default_out,
+    _sigterm_as_interrupt,
+    check_env,
+    console,
+    fail,
+    parse_recipes,
+)
 
 
 def _algorithm_list(kind: str) -> str:
@@ -28,7 +38,17 @@ CHECKPOINT_FRAMES = 819_200
 
 
 def _baseline_config(
-    algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings, log_every=None
+    algo,
+    env,
+    frames,
+    preset,
+    num_envs,
+    hidden,
+    seed,
+    checkpoint_every,
+    settings,
+    log_every=None,
+    recipes=None,
 ):
     """Resolve the flags into a BaselineRunConfig, or fail with one line.
 
@@ -63,7 +83,7 @@ def _baseline_config(
         fail(str(err))
     return BaselineRunConfig(
         algorithm.name,
-        EnvConfig(name=env),
+        EnvConfig(name=env, recipes=recipes),
         config,
         frames,
         seed,
@@ -91,11 +111,23 @@ def baseline_cmd(
         None, help="Updates between metric records (default: about every 16k frames)."
     ),
     wandb: str | None = typer.Option(None, help="Also log to this wandb project."),
+    recipes: str | None = typer.Option(None, help=RECIPES_HELP),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
+    check_env(env)
     cfg = _baseline_config(
-        algo, env, frames, preset, num_envs, hidden, seed, checkpoint_every, settings, log_every
+        algo,
+        env,
+        frames,
+        preset,
+        num_envs,
+        hidden,
+        seed,
+        checkpoint_every,
+        settings,
+        log_every,
+        parse_recipes(recipes, env),
     )
     try:
         run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
@@ -146,6 +178,9 @@ def eval_cmd(
     out: Path | None = typer.Option(
         None, help="Where to write the JSON (default RUN_DIR/eval.json)."
     ),
+    recipes: str | None = typer.Option(
+        None, help=RECIPES_HELP + " Default: the recipes the run trained with."
+    ),
 ) -> None:
     """Evaluate a saved policy: per-achievement success rate (with SE) and episode length."""
     if episodes < 1:
@@ -161,15 +196,17 @@ def eval_cmd(
 
     if random_policy:
         check_env(env)
-        return _eval_random(env, episodes, seed, max_steps, out)
+        return _eval_random(env, episodes, seed, max_steps, out, parse_recipes(recipes, env))
     if run_dir is None:
         fail("give a RUN_DIR to evaluate, or --random --env ENV")
     try:
         opened = RunDir.open(run_dir)
         kind = entry(opened.algo).kind
-    except (RunDirError, UnknownAlgorithmError) as err:
+        run_env = opened.config.get("env", {}).get("name", "classic")
+    except (RunDirError, UnknownAlgorithmError, AttributeError) as err:
         fail(str(err))
-    EVALUATE[kind](opened, episodes, seed, max_steps, out)
+    changed = _Recipes(recipes is not None, parse_recipes(recipes, run_env))
+    EVALUATE[kind](opened, episodes, seed, max_steps, out, changed)
 
 
 def _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target) -> None:
@@ -189,16 +226,26 @@ def _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target) -> None:
         sys.stdout.write(json.dumps(result.to_dict()) + "\n")
 
 
-def _eval_random(env, episodes, seed, max_steps, out) -> None:
+class _Recipes(NamedTuple):
+    """``--recipes`` on eval: whether it was given, and what it names."""
+
+    given: bool
+    recipes: object
+
+    def apply(self, env_cfg):
+        return replace(env_cfg, recipes=self.recipes) if self.given else env_cfg
+
+
+def _eval_random(env, episodes, seed, max_steps, out, recipes=None) -> None:
     from scalar.envs.craftax import CraftaxEnv, EnvConfig
     from scalar.experiments.evaluate import random_policy
 
-    env_cfg = EnvConfig(name=env)
+    env_cfg = EnvConfig(name=env, recipes=recipes)
     policy = random_policy(CraftaxEnv(env_cfg).num_actions)
     _run_eval(env_cfg, policy, "random", episodes, seed, max_steps, out)
 
 
-def _eval_baseline(run, episodes, seed, max_steps, out) -> None:
+def _eval_baseline(run, episodes, seed, max_steps, out, changed=None) -> None:
     from scalar.experiments.rundir import RunDirError
     from scalar.rl.checkpoint import CheckpointError, load_policy
 
@@ -207,10 +254,11 @@ def _eval_baseline(run, episodes, seed, max_steps, out) -> None:
     except (RunDirError, CheckpointError) as err:
         fail(str(err))
     name = f"{meta['algo']}@{meta.get('frames', '?')}"
+    env_cfg = changed.apply(env_cfg) if changed else env_cfg
     _run_eval(env_cfg, policy, name, episodes, seed, max_steps, out or run.path / "eval.json")
 
 
-def _eval_scalar(run, episodes, seed, max_steps, out) -> None:
+def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:
     from scalar import jaxcache
     from scalar.algos.scalar.curriculum import TrainRunConfig
     from scalar.algos.scalar.evaluate import evaluate_scalar
@@ -230,7 +278,7 @@ def _eval_scalar(run, episodes, seed, max_steps, out) -> None:
     with EvalProgress(episodes, console) as bar:
         result = evaluate_scalar(
             library,
-            cfg.env,
+            changed.apply(cfg.env) if changed else cfg.env,
             cfg.goal,
             cfg.scalar.max_plan,
             episodes,

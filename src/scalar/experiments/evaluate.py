@@ -31,6 +31,8 @@ class EvalResult:
     """Episodes still running when the step cap was hit (counted as they stood)."""
     steps: int
     achievements: dict[str, dict[str, float]] = field(default_factory=dict)
+    recipes: dict | None = None
+    """The changed recipes the episodes ran under (None: the game's)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -129,6 +131,7 @@ def evaluate(
     return EvalResult(
         policy=policy_name,
         env=env_config.name,
+        recipes=env_config.recipes.to_dict() if env_config.changed_recipes else None,
         episodes=episodes,
         return_mean=float(ret.mean()),
         length_mean=float(length.mean()),

@@ -81,6 +81,30 @@ def test_a_changed_recipe_is_adopted_without_retraining(finished_run, monkeypatc
     assert result.exit_code == 0 and "unchanged" in result.output
 
 
+def test_analyze_records_in_the_changed_game_that_recipes_name(finished_run, monkeypatch):
+    """``--recipes`` swaps the game the executions are recorded in, not the run's config;
+    ``scalar eval --recipes`` then plans and runs in that game too."""
+    run = RunDir.open(finished_run.path)
+    seen = []
+
+    def recorded(self, state, steps, success):
+        seen.append(self.learner.chain.vec.env.config.recipes)
+        return {0: [], 1: []}
+
+    monkeypatch.setattr(TrajectoryAnalysis, "record", recorded)
+    result = CliRunner().invoke(app, ["analyze", str(run.path), "--recipes", "table_3_wood"])
+    assert result.exit_code == 0, result.output
+    assert [r.name for r in seen] == ["table_3_wood"]
+    assert run.config["env"]["recipes"] is None  # the run trained in the game as it was
+    args = ["eval", str(run.path), "--episodes", "2", "--max-steps", "20"]
+    out = finished_run.path / "eval_changed.json"
+    result = CliRunner().invoke(app, [*args, "--recipes", "table_3_wood", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert json.loads(out.read_text())["recipes"]["name"] == "table_3_wood"
+    result = CliRunner().invoke(app, ["analyze", str(run.path), "--recipes", "table_4_wood"])
+    assert result.exit_code == 2 and "not a variant" in result.output
+
+
 def test_analyze_refuses_what_it_cannot_read(tmp_path):
     result = CliRunner().invoke(app, ["analyze", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "error" in result.output

@@ -4,7 +4,7 @@ The trained library runs its whole goal plan from fresh worlds while every skill
 executions are recorded; each skill with enough successful executions is reviewed
 as a trained skill. Revised specs go into the library's KB (so the next plan and
 ``scalar eval`` use them) and into RUN_DIR/specs with their evidence; no policy is
-retrained. Run it again after the game changes (a new recipe) to adapt the plan.
+retrained. ``--recipes`` records in a game whose recipes changed, to adapt the plan.
 """
 
 from __future__ import annotations
@@ -25,12 +25,23 @@ from scalar.planner import plan as make_plan
 from scalar.skills import parse_kb
 from scalar.skills.compile import compile_skills, skill_index
 
+_AS_TRAINED = object()
+
 
 def analyze_run(
-    run: RunDir, analyst: Analyst | None = None, rounds: int = 4, seed: int = 0
+    run: RunDir,
+    analyst: Analyst | None = None,
+    rounds: int = 4,
+    seed: int = 0,
+    recipes=_AS_TRAINED,
 ) -> list[Revision]:
-    """Review every skill of the run's goal plan from fresh executions; the revisions."""
+    """Review every skill of the run's goal plan from fresh executions; the revisions.
+
+    ``recipes`` (a ``Recipes``, or None for the game's) records in a game whose recipes
+    differ from the ones the run trained with: the paper's online adaptation."""
     cfg = TrainRunConfig.from_dict(run.config)
+    if recipes is not _AS_TRAINED:
+        cfg = replace(cfg, env=replace(cfg.env, recipes=recipes))
     lib_path = run.path / "library"
     library = load_library(lib_path)
     if library.params is None:

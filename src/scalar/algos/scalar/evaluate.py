@@ -99,6 +99,7 @@ def evaluate_scalar(
     return {
         "policy": "scalar" if net.kind == "fc" else f"scalar-{net.kind}",
         "env": env_config.name,
+        "recipes": env_config.recipes.to_dict() if env_config.changed_recipes else None,
         "goal": goal,
         "episodes": episodes,
         "goal_success": rate_with_se(float(success.sum()), episodes),
