@@ -112,6 +112,7 @@ def test_sigkill_then_resume(algo, tmp_path):
     out = tmp_path / algo
     flags = f"--frames {12 * 8 * 16} --num-envs 8 --hidden 16 --set num_steps=16"
     flags += f" --set num_minibatches=2 --checkpoint-every 2 --log-every 1 --out {out}"
+    flags += " --eval-every 0"  # curves and their resume: tests/cli/test_curves.py
     flags += "".join(f" --set {k}={v}" for k, v in EXTRA.get(algo, {}).items())
     args = [sys.executable, "-m", "scalar.cli.main", "baseline", algo, *flags.split()]
     proc = subprocess.Popen(

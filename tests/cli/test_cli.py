@@ -28,6 +28,8 @@ def tiny_run(tmp_path_factory):
         "1",
         "--log-every",
         "1",
+        "--eval-every",
+        "0",
         "--out",
         str(out),
     ]
@@ -72,6 +74,7 @@ def test_eval_writes_rates_with_standard_errors(tiny_run):
 def test_recipes_are_recorded_and_honoured_by_baseline_and_eval(tmp_path):
     out = tmp_path / "changed"
     args = ["baseline", "ppo-fc", "--frames", "512", "--num-envs", "8", "--hidden", "16"]
+    args += ["--eval-every", "0"]
     result = runner.invoke(app, [*args, "--recipes", "table_3_wood", "--out", str(out)])
     assert result.exit_code == 0, result.output
     recipes = json.loads((out / "config.json").read_text())["env"]["recipes"]

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from scalar.cli.main import app
 
 TRUE_KB = str(Path(__file__).parents[1] / "data" / "kb" / "classic_true_recipes.json")
-TINY = ["--num-envs", "8", "--hidden", "16", "--set", "lr=1e38"]
+TINY = ["--num-envs", "8", "--hidden", "16", "--set", "lr=1e38", "--eval-every", "0"]
 runner = CliRunner()
 
 

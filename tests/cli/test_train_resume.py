@@ -54,6 +54,8 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
         "--no-analysis",
         "--graduate-at",
         "1.0",
+        "--eval-every",
+        "0",
         "--out",
         str(run),
         *TINY,

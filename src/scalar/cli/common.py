@@ -32,6 +32,11 @@ RECIPES_HELP = (
 )
 
 
+EVAL_EVERY_HELP = (
+    "Frames between evaluations on fresh worlds, no restores (RUN_DIR/evals.jsonl); 0: none."
+)
+
+
 def parse_recipes(spec: str | None, env: str):
     """``--recipes``: the Recipes it names (None: the game's), or fail with one line."""
     from scalar.envs.recipes import RecipeError, load_recipes

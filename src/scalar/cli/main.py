@@ -10,6 +10,7 @@ import typer
 from rich.console import Console
 
 from scalar.cli.common import (
+    EVAL_EVERY_HELP,
     RECIPES_HELP,
     _default_out,
     _sigterm_as_interrupt,
@@ -45,6 +46,8 @@ def _scalar_config(
     settings=(),
     memory_restores=True,
     recipes=None,
+    eval_every=None,
+    eval_episodes=256,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -73,6 +76,10 @@ def _scalar_config(
         fail(f"--shared-layers must be in 0..3, got {shared_layers}")
     if kb is not None and not kb.is_file():
         fail(f"--kb {kb}: no such file")
+    if eval_every is not None and eval_every < 0:
+        fail(f"--eval-every must be >= 0 (0: no curves), got {eval_every}")
+    if eval_episodes < 1:
+        fail(f"--eval-episodes must be >= 1, got {eval_episodes}")
     try:
         from scalar.rl.algorithm import parse_setting
 
@@ -102,6 +109,8 @@ def _scalar_config(
             seed=seed,
             analysis=analysis,
             llm=llm,
+            eval_every=max(1, frames_per_skill // 8) if eval_every is None else eval_every,
+            eval_episodes=eval_episodes,
         )
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:
@@ -240,6 +249,10 @@ def train_cmd(
     recipes: str | None = typer.Option(
         None, help=RECIPES_HELP + " The KB is not told: analysis must find the change."
     ),
+    eval_every: int | None = typer.Option(
+        None, help=EVAL_EVERY_HELP + " Default: --frames-per-skill / 8."
+    ),
+    eval_episodes: int = typer.Option(256, help="Fresh episodes per curve point."),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -268,6 +281,8 @@ def train_cmd(
         tuple(overrides),
         memory_restores,
         recipes,
+        eval_every,
+        eval_episodes,
     )
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())

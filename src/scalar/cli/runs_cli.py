@@ -15,6 +15,7 @@ from typing import NamedTuple
 import typer
 
 from scalar.cli.common import (
+    EVAL_EVERY_HELP,
     RECIPES_HELP,
     _default_out,
     _sigterm_as_interrupt,
@@ -49,6 +50,8 @@ def _baseline_config(
     settings,
     log_every=None,
     recipes=None,
+    eval_every=None,
+    eval_episodes=256,
 ):
     """Resolve the flags into a BaselineRunConfig, or fail with one line.
 
@@ -58,6 +61,7 @@ def _baseline_config(
     from scalar.algos import entry, get_algorithm
     from scalar.envs.craftax import EnvConfig
     from scalar.experiments.baseline import BaselineRunConfig
+    from scalar.experiments.curves import default_eval_every
     from scalar.rl.algorithm import UnknownAlgorithmError, parse_setting
     from scalar.rl.config import derive
 
@@ -75,6 +79,10 @@ def _baseline_config(
     for flag, value in (("--checkpoint-every", checkpoint_every), ("--log-every", log_every)):
         if value is not None and value <= 0:
             fail(f"{flag} must be > 0, got {value}")
+    if eval_every is not None and eval_every < 0:
+        fail(f"--eval-every must be >= 0 (0: no curves), got {eval_every}")
+    if eval_episodes < 1:
+        fail(f"--eval-episodes must be >= 1, got {eval_episodes}")
     try:
         overrides = dict(parse_setting(algorithm.config_type, s) for s in settings)
         config = algorithm.preset(preset, num_envs=num_envs, hidden=hidden, **overrides)
@@ -89,6 +97,8 @@ def _baseline_config(
         seed,
         log_every=log_every or -(-LOG_FRAMES // per_update),
         checkpoint_every=checkpoint_every or max(1, round(CHECKPOINT_FRAMES / per_update)),
+        eval_every=default_eval_every(frames) if eval_every is None else eval_every,
+        eval_episodes=eval_episodes,
     )
 
 
@@ -112,6 +122,10 @@ def baseline_cmd(
     ),
     wandb: str | None = typer.Option(None, help="Also log to this wandb project."),
     recipes: str | None = typer.Option(None, help=RECIPES_HELP),
+    eval_every: int | None = typer.Option(
+        None, help=EVAL_EVERY_HELP + " Default: 16 points over --frames."
+    ),
+    eval_episodes: int = typer.Option(256, help="Fresh episodes per curve point."),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
@@ -128,6 +142,8 @@ def baseline_cmd(
         settings,
         log_every,
         parse_recipes(recipes, env),
+        eval_every,
+        eval_episodes,
     )
     try:
         run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())

@@ -19,6 +19,8 @@ import numpy as np
 
 from scalar.algos import get_algorithm
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.experiments.curves import Curves
+from scalar.experiments.evaluate import Evaluator, crafter_score
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
 from scalar.rl.algorithm import Algorithm, config_from_dict, config_to_dict
@@ -50,6 +52,9 @@ class BaselineRunConfig:
     """Updates between checkpoints (the final one is always written)."""
     keep_checkpoints: int = 2
     """Most recent checkpoints kept (older ones are deleted once a newer one is whole)."""
+    eval_every: int = 0
+    """Frames between evaluations on fresh worlds (evals.jsonl, the curves); 0: none."""
+    eval_episodes: int = 256
 
     @property
     def algorithm(self) -> Algorithm:
@@ -65,6 +70,8 @@ class BaselineRunConfig:
             "log_every": self.log_every,
             "checkpoint_every": self.checkpoint_every,
             "keep_checkpoints": self.keep_checkpoints,
+            "eval_every": self.eval_every,
+            "eval_episodes": self.eval_episodes,
             "derived": asdict(derive(self.config, self.frames)),
         }
 
@@ -84,6 +91,8 @@ class BaselineRunConfig:
                 log_every=int(d.get("log_every", 1)),
                 checkpoint_every=int(d.get("checkpoint_every", 50)),
                 keep_checkpoints=int(d.get("keep_checkpoints", 2)),
+                eval_every=int(d.get("eval_every", 0)),
+                eval_episodes=int(d.get("eval_episodes", 256)),
             )
         except KeyError as err:
             raise ValueError(f"config.json: missing field {err}") from None
@@ -186,6 +195,16 @@ def train_baseline(
     last_frames = frames
     compile_s = None
     prior_wall = float(run.status.get("wall_time_s", 0.0)) if resume else 0.0
+    curves = Curves(run, cfg.eval_every, resume, frames)
+    if curves.on:
+        if resume:
+            run.truncate_evals(frames)
+        curves.evaluator = Evaluator(
+            cfg.env,
+            lambda params: algorithm.make_policy(learner.network_config, params),
+            algorithm.name,
+            cfg.eval_episodes,
+        )
 
     def checkpoint(update: int) -> None:
         meta = {
@@ -208,6 +227,7 @@ def train_baseline(
             total_frames=derived.total_frames,
             wall_time_s=prior_wall + time.perf_counter() - start,
             compile_s=compile_s,
+            **curves.status(),
             **fields,
         )
 
@@ -236,6 +256,10 @@ def train_baseline(
                     sink.write(record)
                 if progress:
                     progress(record)
+            if curves.due(frames) or (curves.on and update == derived.num_updates):
+                wall = prior_wall + time.perf_counter() - start
+                point = curves.evaluate(state.params, frames, wall, headline=crafter_score)
+                last_time += point["eval_s"]  # training SPS leaves the evaluation out
             if update % cfg.checkpoint_every == 0 and update < derived.num_updates:
                 checkpoint(update)
                 status("running")
@@ -247,7 +271,7 @@ def train_baseline(
         status("failed", error=f"{type(err).__name__}: {err}")
         raise
     checkpoint(derived.num_updates)
-    train_s = time.perf_counter() - start - (compile_s or 0.0)
+    train_s = time.perf_counter() - start - (compile_s or 0.0) - curves.eval_s
     steady = (derived.num_updates - first_update - 1) * derived.frames_per_update
     status(
         "finished",

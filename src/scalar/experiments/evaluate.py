@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -43,33 +44,18 @@ def rate_with_se(successes: float, n: int) -> dict[str, float]:
     return {"rate": p, "se": math.sqrt(p * (1 - p) / n) if n else 0.0}
 
 
+def crafter_score(result: dict) -> float:
+    """Crafter's score: the geometric mean of the achievement success rates, in %
+    (exp(mean(ln(1 + s))) - 1), from an evaluation dict."""
+    rates = [100.0 * a["rate"] for a in result["achievements"].values()]
+    return float(np.exp(np.mean(np.log1p(rates))) - 1.0) if rates else 0.0
+
+
 def random_policy(num_actions: int) -> Policy:
     def act(key, obs):
         return jax.random.randint(key, (obs.shape[0],), 0, num_actions)
 
     return stateless(act)
-
-
-def _make_chunk(env: CraftaxEnv, policy: Policy, chunk: int):
-    def one(carry, key):
-        (obs, states, alive, length, ret, ach), memory = carry
-        act_key, step_key = jax.random.split(key)
-        actions, memory = policy.act(act_key, obs, memory)
-        keys = jax.random.split(step_key, obs.shape[0])
-        base, nstates, reward, done = jax.vmap(env.step)(keys, states, actions)
-        seen = jax.vmap(env.observe)(base, nstates)
-        live = alive[:, None]
-        ach = jnp.where(live, jax.vmap(env.achievements)(nstates), ach)
-        length = length + alive
-        ret = ret + alive * reward
-        return ((seen.obs, nstates, alive & ~done, length, ret, ach), memory), None
-
-    @jax.jit
-    def run(carry, key):
-        carry, _ = jax.lax.scan(one, carry, jax.random.split(key, chunk))
-        return carry
-
-    return run
 
 
 def run_chunks(run, carry, key, cap: int, chunk: int, alive_of, progress=None):
@@ -89,6 +75,93 @@ def run_chunks(run, carry, key, cap: int, chunk: int, alive_of, progress=None):
     return carry, steps
 
 
+class Evaluator:
+    """Fresh-episode evaluation compiled once, for a policy whose parameters change
+    (the curves during training): ``evaluator(params, seed)`` is an EvalResult.
+
+    ``policy_of(params)`` builds the Policy; it is traced with ``params`` as an
+    argument, so new parameters never recompile.
+    """
+
+    def __init__(
+        self,
+        env_config: EnvConfig,
+        policy_of: Callable[[Any], Policy],
+        policy_name: str,
+        episodes: int = 256,
+        max_steps: int | None = None,
+        chunk: int = 200,
+    ):
+        if episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {episodes}")
+        self.env_config, self.policy_name = env_config, policy_name
+        self.episodes, self.chunk = episodes, chunk
+        self.env = env = CraftaxEnv(env_config)
+        self.cap = max_steps or env.max_timesteps
+        self._policy_of = policy_of
+
+        def one(policy, carry, key):
+            (obs, states, alive, length, ret, ach), memory = carry
+            act_key, step_key = jax.random.split(key)
+            actions, memory = policy.act(act_key, obs, memory)
+            keys = jax.random.split(step_key, obs.shape[0])
+            base, nstates, reward, done = jax.vmap(env.step)(keys, states, actions)
+            seen = jax.vmap(env.observe)(base, nstates)
+            live = alive[:, None]
+            ach = jnp.where(live, jax.vmap(env.achievements)(nstates), ach)
+            length = length + alive
+            ret = ret + alive * reward
+            return ((seen.obs, nstates, alive & ~done, length, ret, ach), memory), None
+
+        def run(params, carry, key):
+            policy = policy_of(params)
+            step = lambda c, k: one(policy, c, k)  # noqa: E731
+            return jax.lax.scan(step, carry, jax.random.split(key, chunk))[0]
+
+        def start(params, key):
+            base, states = jax.vmap(env.reset)(jax.random.split(key, episodes))
+            obs = jax.vmap(env.observe)(base, states).obs
+            n_ach = len(env.registry.achievements)
+            carry = (
+                obs,
+                states,
+                jnp.ones((episodes,), bool),
+                jnp.zeros((episodes,), jnp.int32),
+                jnp.zeros((episodes,), jnp.float32),
+                jnp.zeros((episodes, n_ach), bool),
+            )
+            return carry, policy_of(params).init(episodes)
+
+        self._run, self._start = jax.jit(run), jax.jit(start)
+
+    def __call__(self, params, seed: int = 0, progress=None) -> EvalResult:
+        """Run ``episodes`` fresh episodes to their end; ``progress(done, total, steps)``."""
+        key, reset_key = jax.random.split(jax.random.PRNGKey(seed))
+        carry = self._start(params, reset_key)
+        run = lambda c, k: self._run(params, c, k)  # noqa: E731
+        carry, steps = run_chunks(
+            run, carry, key, self.cap, self.chunk, lambda c: c[0][2], progress
+        )
+        _, _, alive, length, ret, ach = jax.device_get(carry[0])
+        length = np.minimum(length, self.cap)
+        counts, episodes, env_config = ach.sum(0), self.episodes, self.env_config
+        return EvalResult(
+            policy=self.policy_name,
+            env=env_config.name,
+            recipes=env_config.recipes.to_dict() if env_config.changed_recipes else None,
+            episodes=episodes,
+            return_mean=float(ret.mean()),
+            length_mean=float(length.mean()),
+            length_se=float(length.std(ddof=1) / math.sqrt(episodes)) if episodes > 1 else 0.0,
+            truncated=int(alive.sum()),
+            steps=int(steps),
+            achievements={
+                name.lower(): rate_with_se(float(c), episodes)
+                for name, c in zip(self.env.registry.achievements, counts)
+            },
+        )
+
+
 def evaluate(
     env_config: EnvConfig,
     policy: Policy,
@@ -99,47 +172,10 @@ def evaluate(
     chunk: int = 200,
     progress: Callable[[int, int, int], None] | None = None,
 ) -> EvalResult:
-    """Run ``episodes`` fresh episodes to their end; ``progress(done, total, steps)``.
+    """Run ``episodes`` fresh episodes of a saved policy to their end.
 
     The policy's carry (a recurrent state) starts from ``policy.init`` and follows each
     episode; every env plays exactly one episode, so it never needs a reset.
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
-    env = CraftaxEnv(env_config)
-    cap = max_steps or env.max_timesteps
-    key = jax.random.PRNGKey(seed)
-    key, reset_key = jax.random.split(key)
-    base, states = jax.vmap(env.reset)(jax.random.split(reset_key, episodes))
-    states = jax.tree.map(lambda x: jax.lax.convert_element_type(x, x.dtype), states)
-    obs = jax.vmap(env.observe)(base, states).obs
-    n_ach = len(env.registry.achievements)
-    carry = (
-        obs,
-        states,
-        jnp.ones((episodes,), bool),
-        jnp.zeros((episodes,), jnp.int32),
-        jnp.zeros((episodes,), jnp.float32),
-        jnp.zeros((episodes, n_ach), bool),
-    )
-    run = _make_chunk(env, policy, chunk)
-    carry = (carry, policy.init(episodes))
-    carry, steps = run_chunks(run, carry, key, cap, chunk, lambda c: c[0][2], progress)
-    _, _, alive, length, ret, ach = jax.device_get(carry[0])
-    length = np.minimum(length, cap)
-    counts = ach.sum(0)
-    return EvalResult(
-        policy=policy_name,
-        env=env_config.name,
-        recipes=env_config.recipes.to_dict() if env_config.changed_recipes else None,
-        episodes=episodes,
-        return_mean=float(ret.mean()),
-        length_mean=float(length.mean()),
-        length_se=float(length.std(ddof=1) / math.sqrt(episodes)) if episodes > 1 else 0.0,
-        truncated=int(alive.sum()),
-        steps=int(steps),
-        achievements={
-            name.lower(): rate_with_se(float(c), episodes)
-            for name, c in zip(env.registry.achievements, counts)
-        },
-    )
+    evaluator = Evaluator(env_config, lambda _: policy, policy_name, episodes, max_steps, chunk)
+    return evaluator((), seed, progress)

@@ -214,11 +214,31 @@ class RunDir:
         write_text_atomic(file, "".join(json.dumps(r) + "\n" for r in kept))
 
     def append_metrics(self, record: dict) -> None:
-        with open(self.path / "metrics.jsonl", "a") as fh:
-            fh.write(json.dumps(finite_json(record), allow_nan=False) + "\n")
+        self._append("metrics.jsonl", record)
 
     def read_metrics(self) -> list[dict]:
-        file = self.path / "metrics.jsonl"
+        return self._read_lines("metrics.jsonl")
+
+    # -- evals.jsonl: the curves (fresh-world evaluations during training) ------------
+    def append_eval(self, record: dict) -> None:
+        self._append("evals.jsonl", record)
+
+    def read_evals(self) -> list[dict]:
+        return self._read_lines("evals.jsonl")
+
+    def truncate_evals(self, frames: int) -> None:
+        """Drop evaluations past ``frames`` (made after the point a resume starts from)."""
+        file = self.path / "evals.jsonl"
+        if file.is_file():
+            kept = [r for r in self.read_evals() if int(r.get("frames", 0)) <= frames]
+            write_text_atomic(file, "".join(json.dumps(r) + "\n" for r in kept))
+
+    def _append(self, name: str, record: dict) -> None:
+        with open(self.path / name, "a") as fh:
+            fh.write(json.dumps(finite_json(record), allow_nan=False) + "\n")
+
+    def _read_lines(self, name: str) -> list[dict]:
+        file = self.path / name
         if not file.is_file():
             return []
         return [json.loads(line) for line in file.read_text().splitlines() if line.strip()]

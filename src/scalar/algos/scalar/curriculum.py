@@ -15,6 +15,7 @@ import numpy as np
 
 from scalar.algos.ppo_trxl import TRXLConfig
 from scalar.algos.scalar.chain import PlanArrays
+from scalar.algos.scalar.evaluate import ScalarEvaluator
 from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
 from scalar.algos.scalar.library import Library, SkillRecord, load_library, save_library
 from scalar.algos.scalar.network import BackboneConfig
@@ -23,6 +24,7 @@ from scalar.algos.scalar.run_analyst import LLMSettings, build_analyst
 from scalar.algos.scalar.trxl import ScalarTRXLLearner
 from scalar.analysis.revision import Analyst
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.experiments.curves import Curves
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
 from scalar.planner import plan as make_plan
@@ -54,6 +56,10 @@ class TrainRunConfig:
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
     llm: LLMSettings = field(default_factory=LLMSettings)
+    eval_every: int = 0
+    """Frames (over all skills) between evaluations of the goal plan on fresh worlds
+    with no restores (RUN_DIR/evals.jsonl, the curves); 0: none."""
+    eval_episodes: int = 256
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -84,6 +90,8 @@ class TrainRunConfig:
                     "min_attempts",
                     "max_restarts",
                     "seed",
+                    "eval_every",
+                    "eval_episodes",
                 )
                 if k in d
             },
@@ -196,6 +204,27 @@ def train_scalar(
     total_frames = sum(r.frames for r in library.records)
     restarts: dict[str, int] = {}
     runs: dict[str, _SkillRun] = {}
+    resumed = bool(library.records) or library.params is not None
+    prior_wall = float(run.status.get("wall_time_s") or 0.0) if resumed else 0.0
+    began = time.perf_counter()
+    curves = Curves(run, cfg.eval_every, resumed, total_frames)
+    if curves.on:
+        if resumed:
+            run.truncate_evals(total_frames)
+        curves.evaluator = ScalarEvaluator(
+            cfg.env, learner.net, cfg.scalar.max_plan, cfg.eval_episodes
+        )
+
+    def status(state_name: str, **fields) -> None:
+        run.set_status(
+            state_name,
+            frames=total_frames,
+            skills_done=len(library.records),
+            wall_time_s=prior_wall + time.perf_counter() - began,
+            **curves.status(),
+            **fields,
+        )
+
     while True:
         index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan)
         if index is None:
@@ -223,6 +252,17 @@ def train_scalar(
                 sink.write(record)
             if progress:
                 progress(record)
+            if curves.due(total_frames + frames):
+                goal_steps = make_plan(kb, cfg.goal).steps
+                goal_plan = PlanArrays.build(
+                    [(ids[s.skill], s.n) for s in goal_steps], cfg.scalar.max_plan
+                )
+                wall = prior_wall + time.perf_counter() - began
+                args = (table, goal_plan, goal_steps)
+                point = curves.evaluate(
+                    state.params, total_frames + frames, wall, *args, headline=_goal
+                )
+                start += point["eval_s"]  # a skill's SPS and wall time leave evaluation out
             if cfg.analysis.enabled and not skill_run.analyzed and metrics["target_successes"] > 0:
                 skill_run.analyzed = True
                 context = {"success_rate": tracker.rate, "frames": frames}
@@ -252,7 +292,7 @@ def train_scalar(
             library.kb = kb.model_dump(mode="json")
             table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
             save_library(lib_path, library)
-            run.set_status("running", frames=total_frames, skills_done=len(library.records))
+            status("running")
             continue
         library.records.append(
             SkillRecord(
@@ -270,14 +310,19 @@ def train_scalar(
         )
         library.params = jax.device_get(state.params)  # a host copy: updates donate state
         save_library(lib_path, library)
-        run.set_status("running", frames=total_frames, skills_done=len(library.records))
-    run.set_status(
-        "finished",
-        frames=total_frames,
-        skills_done=len(library.records),
-        compilations=learner.trace_count,
-    )
+        status("running")
+    if curves.on and (curves.last is None or curves.last["frames"] < total_frames):
+        goal_steps = make_plan(kb, cfg.goal).steps
+        goal_plan = PlanArrays.build([(ids[s.skill], s.n) for s in goal_steps], cfg.scalar.max_plan)
+        wall = prior_wall + time.perf_counter() - began
+        args = (table, goal_plan, goal_steps)
+        curves.evaluate(state.params, total_frames, wall, *args, headline=_goal)
+    status("finished", compilations=learner.trace_count)
     return library
+
+
+def _goal(result: dict) -> float:
+    return result["goal_success"]["rate"]
 
 
 def _apply_outcome(outcome, skill: str, restarts: dict[str, int], cfg: TrainRunConfig) -> bool:

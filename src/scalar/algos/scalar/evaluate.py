@@ -25,6 +25,102 @@ from scalar.skills import parse_kb
 from scalar.skills.compile import compile_skills, skill_index
 
 
+class ScalarEvaluator:
+    """A SCALAR library's goal plan from fresh worlds, compiled once: the network,
+    episode count and plan bound are fixed; parameters, skill table and plan are data
+    (the curves during training call it with each new state)."""
+
+    def __init__(
+        self,
+        env_config: EnvConfig,
+        net,
+        max_plan: int,
+        episodes: int = 256,
+        max_steps: int | None = None,
+        chunk: int = 200,
+    ):
+        self.env_config, self.net, self.max_plan = env_config, net, max_plan
+        self.episodes, self.chunk = episodes, chunk
+        self.env = env = CraftaxEnv(env_config)
+        self.cap = max_steps or env.max_timesteps
+        chain = ChainEnv(VecEnv(env, episodes), max_plan)
+
+        def one(params, table, plan, carry, key):
+            (state, memory), alive, max_ptr, success, length, ach = carry
+            act_key, step_key = jax.random.split(key)
+            skill = chain.active_skill(state, plan)
+            logits, _, out = net.act(params, memory, state.vec.obs, skill)
+            actions = jax.random.categorical(act_key, logits)
+            state_next, info = chain.step(step_key, state, actions, table, plan, jnp.float32(0.0))
+            memory = net.advance(memory, out, info.done)
+            max_ptr = jnp.where(
+                alive, jnp.maximum(max_ptr, jnp.minimum(state.pointer, plan.length)), max_ptr
+            )
+            success = success | (alive & info.success)
+            length = length + alive
+            ach = jnp.where(alive[:, None] & info.done[:, None], info.achievements, ach)
+            alive = alive & ~info.done
+            return ((state_next, memory), alive, max_ptr, success, length, ach), None
+
+        def run(params, table, plan, carry, key):
+            step = lambda c, k: one(params, table, plan, c, k)  # noqa: E731
+            return jax.lax.scan(step, carry, jax.random.split(key, chunk))[0]
+
+        def start(table, plan, key):
+            state = chain.reset(key, table, plan)
+            n_ach = len(env.registry.achievements)
+            return (
+                (state, net.empty_memory(episodes)),
+                jnp.ones(episodes, bool),
+                jnp.zeros(episodes, jnp.int32),
+                jnp.zeros(episodes, bool),
+                jnp.zeros(episodes, jnp.int32),
+                jnp.zeros((episodes, n_ach), bool),
+            )
+
+        self._run, self._start = jax.jit(run), jax.jit(start)
+        self._achievements = jax.jit(jax.vmap(env.achievements))
+
+    def __call__(self, params, table, plan: PlanArrays, steps, seed: int = 0, progress=None):
+        """The evaluation dict (goal and per-step success, achievements) of ``steps``,
+        the plan's (skill, n) steps that ``plan`` encodes."""
+        episodes, env_config, env = self.episodes, self.env_config, self.env
+        key, reset_key = jax.random.split(jax.random.PRNGKey(seed))
+        carry = self._start(table, plan, reset_key)
+        run = lambda c, k: self._run(params, table, plan, c, k)  # noqa: E731
+        carry, _ = run_chunks(run, carry, key, self.cap, self.chunk, lambda c: c[1], progress)
+        (state, _), alive, max_ptr, success, length, ach = jax.device_get(carry)
+        # still-running episodes are counted with what they achieved so far
+        ach = np.where(alive[:, None], jax.device_get(self._achievements(state.vec.env_state)), ach)
+        reached = np.maximum(max_ptr, np.where(success, len(steps), 0))
+        per_step = {}
+        for j, s in enumerate(steps):
+            got_there = reached >= j
+            completed = (reached > j) | (success if j == len(steps) - 1 else False)
+            n = int(got_there.sum())
+            per_step[f"{j + 1}. {s.skill}({s.n})"] = {
+                **rate_with_se(float((completed & got_there).sum()), n),
+                "episodes": n,
+            }
+        length = np.minimum(length, self.cap)
+        return {
+            "policy": "scalar" if self.net.kind == "fc" else f"scalar-{self.net.kind}",
+            "env": env_config.name,
+            "recipes": env_config.recipes.to_dict() if env_config.changed_recipes else None,
+            "episodes": episodes,
+            "goal_success": rate_with_se(float(success.sum()), episodes),
+            "plan": [f"{s.skill}({s.n})" for s in steps],
+            "step_success": per_step,
+            "length_mean": float(length.mean()),
+            "length_se": float(length.std(ddof=1) / math.sqrt(episodes)) if episodes > 1 else 0.0,
+            "truncated": int(alive.sum()),
+            "achievements": {
+                name.lower(): rate_with_se(float(c), episodes)
+                for name, c in zip(env.registry.achievements, ach.sum(0))
+            },
+        }
+
+
 def evaluate_scalar(
     library: Library,
     env_config: EnvConfig,
@@ -36,80 +132,13 @@ def evaluate_scalar(
     chunk: int = 200,
     progress: Callable[[int, int, int], None] | None = None,
 ) -> dict:
-    env = CraftaxEnv(env_config)
+    """Evaluate a saved library's goal plan (planned from its KB as trained)."""
+    net = make_skill_net(library.moe, library.backbone)
+    evaluator = ScalarEvaluator(env_config, net, max_plan, episodes, max_steps, chunk)
     kb = parse_kb(library.kb)
     steps = make_plan(kb, goal).steps
     ids = skill_index(kb.skills)
-    table = compile_skills(kb.skills, env.registry, max_skills=library.moe.max_skills)
+    table = compile_skills(kb.skills, evaluator.env.registry, max_skills=library.moe.max_skills)
     plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], max_plan)
-    chain = ChainEnv(VecEnv(env, episodes), max_plan)
-    params, net = library.params, make_skill_net(library.moe, library.backbone)
-    cap = max_steps or env.max_timesteps
-
-    def one(carry, key):
-        (state, memory), alive, max_ptr, success, length, ach = carry
-        act_key, step_key = jax.random.split(key)
-        skill = chain.active_skill(state, plan)
-        logits, _, out = net.act(params, memory, state.vec.obs, skill)
-        actions = jax.random.categorical(act_key, logits)
-        state_next, info = chain.step(step_key, state, actions, table, plan, jnp.float32(0.0))
-        memory = net.advance(memory, out, info.done)
-        max_ptr = jnp.where(
-            alive, jnp.maximum(max_ptr, jnp.minimum(state.pointer, plan.length)), max_ptr
-        )
-        success = success | (alive & info.success)
-        length = length + alive
-        ach = jnp.where(alive[:, None] & info.done[:, None], info.achievements, ach)
-        alive = alive & ~info.done
-        return ((state_next, memory), alive, max_ptr, success, length, ach), None
-
-    @jax.jit
-    def run(carry, key):
-        return jax.lax.scan(one, carry, jax.random.split(key, chunk))[0]
-
-    key = jax.random.PRNGKey(seed)
-    key, reset_key = jax.random.split(key)
-    state = chain.reset(reset_key, table, plan)
-    n_ach = len(env.registry.achievements)
-    carry = (
-        (state, net.empty_memory(episodes)),
-        jnp.ones(episodes, bool),
-        jnp.zeros(episodes, jnp.int32),
-        jnp.zeros(episodes, bool),
-        jnp.zeros(episodes, jnp.int32),
-        jnp.zeros((episodes, n_ach), bool),
-    )
-    carry, _ = run_chunks(run, carry, key, cap, chunk, lambda c: c[1], progress)
-    (state, _), alive, max_ptr, success, length, ach = jax.device_get(carry)
-    # still-running episodes are counted with what they achieved so far
-    ach = np.where(
-        alive[:, None], jax.device_get(jax.vmap(env.achievements)(state.vec.env_state)), ach
-    )
-    reached = np.maximum(max_ptr, np.where(success, len(steps), 0))
-    per_step = {}
-    for j, s in enumerate(steps):
-        got_there = reached >= j
-        completed = (reached > j) | (success if j == len(steps) - 1 else False)
-        n = int(got_there.sum())
-        per_step[f"{j + 1}. {s.skill}({s.n})"] = {
-            **rate_with_se(float((completed & got_there).sum()), n),
-            "episodes": n,
-        }
-    length = np.minimum(length, cap)
-    return {
-        "policy": "scalar" if net.kind == "fc" else f"scalar-{net.kind}",
-        "env": env_config.name,
-        "recipes": env_config.recipes.to_dict() if env_config.changed_recipes else None,
-        "goal": goal,
-        "episodes": episodes,
-        "goal_success": rate_with_se(float(success.sum()), episodes),
-        "plan": [f"{s.skill}({s.n})" for s in steps],
-        "step_success": per_step,
-        "length_mean": float(length.mean()),
-        "length_se": float(length.std(ddof=1) / math.sqrt(episodes)) if episodes > 1 else 0.0,
-        "truncated": int(alive.sum()),
-        "achievements": {
-            name.lower(): rate_with_se(float(c), episodes)
-            for name, c in zip(env.registry.achievements, ach.sum(0))
-        },
-    }
+    result = evaluator(library.params, table, plan, steps, seed, progress)
+    return {**{k: result[k] for k in ("policy", "env", "recipes")}, "goal": goal} | result
