@@ -253,6 +253,9 @@ def train_cmd(
         None, help=EVAL_EVERY_HELP + " Default: --frames-per-skill / 8."
     ),
     eval_episodes: int = typer.Option(256, help="Fresh episodes per curve point."),
+    seeds: int = typer.Option(
+        1, help="Independent seeds (seed, seed+1, ...) into OUT/seed-K/; eval aggregates."
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -284,6 +287,12 @@ def train_cmd(
         eval_every,
         eval_episodes,
     )
+    if seeds < 1:
+        fail(f"--seeds must be >= 1, got {seeds}")
+    if seeds > 1:
+        from scalar.cli.seeds_cli import create_and_run
+
+        return create_and_run(out or _default_out("scalar", env), seeds, cfg.to_dict())
     try:
         run = RunDir.create(out or _default_out("scalar", env), cfg.to_dict())
     except RunDirError as err:
@@ -297,8 +306,13 @@ def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted run.")) 
     last completed skill."""
     from scalar.algos import entry
     from scalar.experiments.rundir import RunDir, RunDirError
+    from scalar.experiments.seeds import is_seeds_dir
     from scalar.rl.algorithm import UnknownAlgorithmError
 
+    if is_seeds_dir(run_dir):
+        from scalar.cli.seeds_cli import run_seeds
+
+        return run_seeds(run_dir)
     try:
         run = RunDir.open(run_dir)
         config = run.config

@@ -249,3 +249,29 @@ def print_scalar_bench(result: dict, console: Console | None = None) -> None:
         if k != "ppo":
             table.add_row(f"scalar, {k} skills", f"{sps:,.0f}", f"{sps / ppo:.3f}")
     console.print(table)
+
+
+def print_seed_table(summary: dict, console: Console | None = None, rows: int = 24) -> None:
+    """Rates across seeds: mean ± SE and rliable's IQM with its 95% bootstrap interval."""
+    console = console or Console()
+    seeds = summary["seeds"]
+    what = summary.get("goal") or summary.get("policy")
+    table = Table(title=f"{what} on {summary['env']}: {len(seeds)} seeds {seeds}")
+    for column in ("rate", "mean ± SE", "IQM [95% CI]", "per seed"):
+        table.add_column(column, justify="left" if column == "rate" else "right")
+    rates = summary["rates"]
+    shown = [n for n in rates if not n.startswith("achievement/")]
+    shown += sorted(
+        (n for n in rates if n.startswith("achievement/") and rates[n]["mean"] > 0),
+        key=lambda n: -rates[n]["mean"],
+    )
+    for name in shown[:rows]:
+        r = rates[name]
+        lo, hi = r["iqm_ci"]
+        table.add_row(
+            name.removeprefix("achievement/"),
+            f"{r['mean']:.1%} ± {r['se']:.1%}",
+            f"{r['iqm']:.1%} [{lo:.1%}, {hi:.1%}]",
+            " ".join(f"{x:.0%}" for x in r["per_seed"]),
+        )
+    console.print(table)

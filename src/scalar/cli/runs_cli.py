@@ -126,6 +126,9 @@ def baseline_cmd(
         None, help=EVAL_EVERY_HELP + " Default: 16 points over --frames."
     ),
     eval_episodes: int = typer.Option(256, help="Fresh episodes per curve point."),
+    seeds: int = typer.Option(
+        1, help="Independent seeds (seed, seed+1, ...) into OUT/seed-K/; eval aggregates."
+    ),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
@@ -145,6 +148,12 @@ def baseline_cmd(
         eval_every,
         eval_episodes,
     )
+    if seeds < 1:
+        fail(f"--seeds must be >= 1, got {seeds}")
+    if seeds > 1:
+        from scalar.cli.seeds_cli import create_and_run
+
+        return create_and_run(out or _default_out(cfg.algo, env), seeds, cfg.to_dict())
     try:
         run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
     except RunDirError as err:
@@ -215,6 +224,17 @@ def eval_cmd(
         return _eval_random(env, episodes, seed, max_steps, out, parse_recipes(recipes, env))
     if run_dir is None:
         fail("give a RUN_DIR to evaluate, or --random --env ENV")
+    from scalar.experiments.seeds import is_seeds_dir, read_seeds
+
+    if is_seeds_dir(run_dir):
+        from scalar.cli.seeds_cli import eval_seeds
+
+        try:
+            game = read_seeds(run_dir)["config"].get("env", {}).get("name", "classic")
+        except (RunDirError, AttributeError) as err:
+            fail(str(err))
+        changed = _Recipes(recipes is not None, parse_recipes(recipes, game))
+        return eval_seeds(run_dir, episodes, seed, max_steps, out, changed)
     try:
         opened = RunDir.open(run_dir)
         kind = entry(opened.algo).kind
@@ -252,6 +272,14 @@ class _Recipes(NamedTuple):
         return replace(env_cfg, recipes=self.recipes) if self.given else env_cfg
 
 
+def eval_file(changed) -> str:
+    """eval.json, or eval-VARIANT.json for an evaluation under --recipes (so the game's
+    own evaluation is kept beside it: the before and after of online adaptation)."""
+    if changed is None or not changed.given:
+        return "eval.json"
+    return f"eval-{changed.recipes.name if changed.recipes is not None else 'game'}.json"
+
+
 def _eval_random(env, episodes, seed, max_steps, out, recipes=None) -> None:
     from scalar.envs.craftax import CraftaxEnv, EnvConfig
     from scalar.experiments.evaluate import random_policy
@@ -271,7 +299,8 @@ def _eval_baseline(run, episodes, seed, max_steps, out, changed=None) -> None:
         fail(str(err))
     name = f"{meta['algo']}@{meta.get('frames', '?')}"
     env_cfg = changed.apply(env_cfg) if changed else env_cfg
-    _run_eval(env_cfg, policy, name, episodes, seed, max_steps, out or run.path / "eval.json")
+    target = out or run.path / eval_file(changed)
+    _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target)
 
 
 def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:
@@ -303,7 +332,7 @@ def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:
             progress=bar.update,
         )
     print_scalar_eval(result)
-    target = Path(out) if out else run.path / "eval.json"
+    target = Path(out) if out else run.path / eval_file(changed)
     write_json_atomic(target, result)
     console.print(f"wrote {target}")
 
