@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -77,3 +82,37 @@ def test_an_unfinished_seed_is_named_and_nothing_is_evaluated(tmp_path):
     assert not (out / "eval.json").exists()
     result = runner.invoke(app, ["baseline", "ppo-fc", *TINY, "--seeds", "0"])
     assert result.exit_code == 2 and "--seeds must be >= 1" in result.output
+
+
+def test_seeds_in_one_program_resume_together_after_sigkill(tmp_path):
+    out = tmp_path / "together"
+    args = ["baseline", "ppo-fc", "--frames", str(8 * 64 * 6), "--num-envs", "8"]
+    args += ["--hidden", "16", "--eval-every", "0", "--checkpoint-every", "1", "--log-every", "1"]
+    args += ["--seeds", "2", "--vmap-seeds", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "scalar.cli.main", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=os.environ.copy(),
+    )
+    ckpts = out / "seed-1" / "checkpoints"
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if ckpts.is_dir() and len([p for p in ckpts.iterdir() if p.name[0] != "."]) >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.stdout.read()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    result = runner.invoke(app, ["resume", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "2 seeds in one program" in result.output
+    for k in (0, 1):
+        run = out / f"seed-{k}"
+        status = json.loads((run / "status.json").read_text())
+        assert status["state"] == "finished" and status["frames"] == 8 * 64 * 6
+        records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+        assert [r["update"] for r in records] == [1, 2, 3, 4, 5, 6]  # no update twice
+    result = runner.invoke(app, ["baseline", "ppo-fc", *TINY, "--vmap-seeds"])
+    assert result.exit_code == 2 and "--vmap-seeds needs --seeds" in result.output

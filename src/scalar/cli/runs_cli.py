@@ -129,6 +129,9 @@ def baseline_cmd(
     seeds: int = typer.Option(
         1, help="Independent seeds (seed, seed+1, ...) into OUT/seed-K/; eval aggregates."
     ),
+    vmap_seeds: bool = typer.Option(
+        False, help="Train the --seeds in one program (vmap): what a GPU wants; N x memory."
+    ),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
@@ -153,7 +156,10 @@ def baseline_cmd(
     if seeds > 1:
         from scalar.cli.seeds_cli import create_and_run
 
-        return create_and_run(out or _default_out(cfg.algo, env), seeds, cfg.to_dict())
+        where = out or _default_out(cfg.algo, env)
+        return create_and_run(where, seeds, cfg.to_dict(), vmap=vmap_seeds)
+    if vmap_seeds:
+        fail("--vmap-seeds needs --seeds N with N > 1")
     try:
         run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
     except RunDirError as err:
@@ -162,33 +168,46 @@ def baseline_cmd(
 
 
 def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> None:
+    _run_baselines([(cfg, run)], wandb, resume)
+
+
+def _run_baselines(runs, wandb: str | None = None, resume: bool = False) -> None:
+    """Train one run, or several seeds of one config in one program (``--vmap-seeds``)."""
     from scalar import jaxcache
     from scalar.cli.progress import TrainProgress
-    from scalar.experiments.baseline import train_baseline
+    from scalar.experiments.baseline import train_baseline_seeds
     from scalar.experiments.sinks import JsonlSink, TensorBoardSink, WandbSink
     from scalar.rl.checkpoint import CheckpointError
     from scalar.rl.skeleton import NonFiniteError
 
     jaxcache.enable()
-    sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
-    if wandb:
-        sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
-    console.print(f"{cfg.algo} run directory: [bold]{run.path}[/]")
+    sinks = []
+    for cfg, run in runs:
+        seed_sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
+        if wandb:
+            seed_sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
+        sinks.append(seed_sinks)
+    cfg, first = runs[0]
+    where = ", ".join(str(run.path) for _, run in runs)
+    together = f" ({len(runs)} seeds in one program)" if len(runs) > 1 else ""
+    console.print(f"{cfg.algo} run directory{together}: [bold]{where}[/]")
     progress = TrainProgress(cfg.to_dict()["derived"]["total_frames"], console)
     _sigterm_as_interrupt()
     try:
         with progress:
-            train_baseline(cfg, run, sinks, progress.update, resume=resume)
+            train_baseline_seeds(runs, sinks, progress.update, resume=resume)
     except KeyboardInterrupt:
-        console.print(f"interrupted; checkpoint saved; resume with: scalar resume {run.path}")
+        console.print(f"interrupted; checkpoint saved; resume with: scalar resume {first.path}")
         raise typer.Exit(130) from None
-    except (CheckpointError, NonFiniteError) as err:
-        fail(f"{run.path}: {err}")
+    except (CheckpointError, NonFiniteError, ValueError) as err:
+        fail(f"{first.path}: {str(err).splitlines()[0]}")
     finally:
-        for sink in sinks:
-            sink.close()
-        run.release()
-    console.print(f"finished: {run.path}  (next: scalar eval {run.path})")
+        for seed_sinks in sinks:
+            for sink in seed_sinks:
+                sink.close()
+        for _, run in runs:
+            run.release()
+    console.print(f"finished: {where}  (next: scalar eval {first.path})")
 
 
 def eval_cmd(

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from scalar.algos import get_algorithm
@@ -174,108 +175,190 @@ def train_baseline(
     is written and the run is marked ``interrupted``; another exception marks it
     ``failed`` with the reason.
     """
-    algorithm = cfg.algorithm
-    env = CraftaxEnv(cfg.env)
-    learner = algorithm.make_learner(env, cfg.config, cfg.frames)
+    return train_baseline_seeds([(cfg, run)], [sinks], progress, resume)[0]
+
+
+def train_baseline_seeds(
+    runs: Sequence[tuple[BaselineRunConfig, RunDir]],
+    sinks: Sequence[Sequence[Sink]] | None = None,
+    progress: Callable[[dict], None] | None = None,
+    resume: bool = False,
+) -> list[dict]:
+    """Train several seeds of one config in one program: their states are stacked and
+    every update is ``learner.update_seeds`` (a vmap), so a GPU runs them side by side.
+    Each seed keeps its own run directory, records, checkpoints and curves, as if it
+    had trained alone; ``progress`` receives seed 0's records. One run is the plain
+    loop (``learner.update``)."""
+    cfgs = [cfg for cfg, _ in runs]
+    base = cfgs[0]
+    if any(replace(c, seed=base.seed) != base for c in cfgs):
+        raise ValueError("seeds trained in one program must share everything but the seed")
+    sinks = list(sinks) if sinks is not None else [()] * len(runs)
+    algorithm = base.algorithm
+    env = CraftaxEnv(base.env)
+    learner = algorithm.make_learner(env, base.config, base.frames)
     derived = learner.derived
+    tracks = [_Track(cfg, run, s, learner, env) for (cfg, run), s in zip(runs, sinks)]
     try:
-        state = learner.init(jax.random.PRNGKey(cfg.seed))
+        states = []
+        for track in tracks:
+            state = learner.init(jax.random.PRNGKey(track.cfg.seed))
+            states.append(track.start(state, resume))
+        first_update = tracks[0].update
+        if any(t.update != first_update for t in tracks):
+            raise ValueError("the seeds' latest checkpoints are at different updates")
+    except Exception as err:
+        for track in tracks:
+            track.run.set_status("failed", error=f"{type(err).__name__}: {err}")
+        raise
+    single = len(tracks) == 1
+    state = states[0] if single else jax.tree.map(lambda *x: jnp.stack(x), *states)
+    step = learner.update if single else learner.update_seeds
+    seed_state = (lambda k: state) if single else (lambda k: _pick(state, k))
+    update = first_update
+    try:
+        for update in range(first_update + 1, derived.num_updates + 1):
+            state, metrics = step(state)
+            metrics = jax.device_get(metrics)
+            for track in tracks:  # the first update's wall time is the compile's, for all
+                track.compiled()
+            for k, track in enumerate(tracks):
+                m = metrics if single else jax.tree.map(lambda x, k=k: x[k], metrics)
+                record = track.after_update(update, m, lambda k=k: seed_state(k))
+                if record is not None and progress and k == 0:
+                    progress(record)
+    except KeyboardInterrupt:
+        for k, track in enumerate(tracks):
+            track.checkpoint(seed_state(k), update)
+            track.status("interrupted")
+        raise
+    except Exception as err:
+        for track in tracks:
+            track.status("failed", error=f"{type(err).__name__}: {err}")
+        raise
+    for k, track in enumerate(tracks):
+        track.finish(seed_state(k))
+    return [track.record for track in tracks]
+
+
+def _pick(stacked, k: int):
+    return jax.tree.map(lambda x: x[k], stacked)
+
+
+class _Track:
+    """One seed's side of the host loop: records, checkpoints, curves and status."""
+
+    def __init__(self, cfg: BaselineRunConfig, run: RunDir, sinks, learner, env):
+        self.cfg, self.run, self.sinks, self.learner = cfg, run, sinks, learner
+        self.derived = learner.derived
+        self.acc = MetricsAccumulator([n.lower() for n in env.registry.achievements])
+        self.record: dict = {}
+        self.update = 0
+        self.compile_s = None
+        self.prior_wall = 0.0
+
+    def start(self, state, resume: bool):
+        run, derived = self.run, self.derived
         first_update = 0
         if resume:
             state, first_update = _resume_point(run, state)
             run.truncate_metrics(first_update)
-    except Exception as err:
-        run.set_status("failed", error=f"{type(err).__name__}: {err}")
-        raise
-    acc = MetricsAccumulator([n.lower() for n in env.registry.achievements])
-    record: dict = {}
-    update = first_update
-    frames = update * derived.frames_per_update
-    start = last_time = time.perf_counter()
-    last_frames = frames
-    compile_s = None
-    prior_wall = float(run.status.get("wall_time_s", 0.0)) if resume else 0.0
-    curves = Curves(run, cfg.eval_every, resume, frames)
-    if curves.on:
-        if resume:
-            run.truncate_evals(frames)
-        curves.evaluator = Evaluator(
-            cfg.env,
-            lambda params: algorithm.make_policy(learner.network_config, params),
-            algorithm.name,
-            cfg.eval_episodes,
-        )
+            self.prior_wall = float(run.status.get("wall_time_s", 0.0))
+        self.update = first_update
+        self.frames = self.last_frames = first_update * derived.frames_per_update
+        self.start_time = self.last_time = time.perf_counter()
+        self.curves = Curves(run, self.cfg.eval_every, resume, self.frames)
+        if self.curves.on:
+            if resume:
+                run.truncate_evals(self.frames)
+            algorithm, learner = self.cfg.algorithm, self.learner
+            self.curves.evaluator = Evaluator(
+                self.cfg.env,
+                lambda params: algorithm.make_policy(learner.network_config, params),
+                algorithm.name,
+                self.cfg.eval_episodes,
+            )
+        self.first_update = first_update
+        self.eval_s_before = self.curves.eval_s  # evaluations of earlier sessions
+        return state
 
-    def checkpoint(update: int) -> None:
+    def compiled(self) -> None:
+        if self.compile_s is None:
+            self.compile_s = time.perf_counter() - self.start_time
+
+    def wall(self) -> float:
+        return self.prior_wall + time.perf_counter() - self.start_time
+
+    def after_update(self, update: int, metrics: dict, state_of) -> dict | None:
+        """Book one update; returns its record when one is logged."""
+        cfg, derived = self.cfg, self.derived
+        check_finite(metrics, update)
+        self.update = update
+        self.acc.add(metrics)
+        self.frames = frames = update * derived.frames_per_update
+        record = None
+        last = update == derived.num_updates
+        if update % cfg.log_every == 0 or last:
+            now = time.perf_counter()
+            record = {
+                "update": update,
+                "frames": frames,
+                "total_frames": derived.total_frames,
+                "sps": (frames - self.last_frames) / max(now - self.last_time, 1e-9),
+                "elapsed_s": self.prior_wall + now - self.start_time,
+                **self.acc.record(),
+            }
+            self.last_time, self.last_frames = now, frames
+            self.acc.reset()
+            for sink in self.sinks:
+                sink.write(record)
+            self.record = record
+        curves = self.curves
+        if curves.due(frames) or (curves.on and last):
+            params = state_of().params
+            point = curves.evaluate(params, frames, self.wall(), headline=crafter_score)
+            self.last_time += point["eval_s"]  # training SPS leaves the evaluation out
+        if update % cfg.checkpoint_every == 0 and not last:
+            self.checkpoint(state_of(), update)
+            self.status("running")
+        return record
+
+    def checkpoint(self, state, update: int) -> None:
+        cfg, learner = self.cfg, self.learner
         meta = {
-            "algo": algorithm.name,
+            "algo": cfg.algorithm.name,
             "network": learner.network_config.to_dict(),
             "env": cfg.env.to_dict(),
-            "frames": update * derived.frames_per_update,
+            "frames": update * self.derived.frames_per_update,
             "update": update,
         }
         write_checkpoint(
-            run.checkpoint_path(update), {"state": state_dict(state.replace(runner=None))}, meta
+            self.run.checkpoint_path(update),
+            {"state": state_dict(state.replace(runner=None))},
+            meta,
         )
-        run.prune_checkpoints(cfg.keep_checkpoints)
+        self.run.prune_checkpoints(cfg.keep_checkpoints)
 
-    def status(state_name: str, **fields) -> None:
-        run.set_status(
+    def status(self, state_name: str, **fields) -> None:
+        self.run.set_status(
             state_name,
-            frames=frames,
-            update=update,
-            total_frames=derived.total_frames,
-            wall_time_s=prior_wall + time.perf_counter() - start,
-            compile_s=compile_s,
-            **curves.status(),
+            frames=self.frames,
+            update=self.update,
+            total_frames=self.derived.total_frames,
+            wall_time_s=self.wall(),
+            compile_s=self.compile_s,
+            **self.curves.status(),
             **fields,
         )
 
-    try:
-        for update in range(first_update + 1, derived.num_updates + 1):
-            state, metrics = learner.update(state)
-            metrics = jax.device_get(metrics)
-            check_finite(metrics, update)
-            if compile_s is None:
-                compile_s = time.perf_counter() - start
-            acc.add(metrics)
-            frames = update * derived.frames_per_update
-            if update % cfg.log_every == 0 or update == derived.num_updates:
-                now = time.perf_counter()
-                record = {
-                    "update": update,
-                    "frames": frames,
-                    "total_frames": derived.total_frames,
-                    "sps": (frames - last_frames) / max(now - last_time, 1e-9),
-                    "elapsed_s": prior_wall + now - start,
-                    **acc.record(),
-                }
-                last_time, last_frames = now, frames
-                acc.reset()
-                for sink in sinks:
-                    sink.write(record)
-                if progress:
-                    progress(record)
-            if curves.due(frames) or (curves.on and update == derived.num_updates):
-                wall = prior_wall + time.perf_counter() - start
-                point = curves.evaluate(state.params, frames, wall, headline=crafter_score)
-                last_time += point["eval_s"]  # training SPS leaves the evaluation out
-            if update % cfg.checkpoint_every == 0 and update < derived.num_updates:
-                checkpoint(update)
-                status("running")
-    except KeyboardInterrupt:
-        checkpoint(update)
-        status("interrupted")
-        raise
-    except Exception as err:
-        status("failed", error=f"{type(err).__name__}: {err}")
-        raise
-    checkpoint(derived.num_updates)
-    train_s = time.perf_counter() - start - (compile_s or 0.0) - curves.eval_s
-    steady = (derived.num_updates - first_update - 1) * derived.frames_per_update
-    status(
-        "finished",
-        compilations=learner.trace_count,
-        sps_after_compile=steady / train_s if train_s > 0 and steady > 0 else None,
-    )
-    return record
+    def finish(self, state) -> None:
+        derived = self.derived
+        self.checkpoint(state, derived.num_updates)
+        train_s = time.perf_counter() - self.start_time - (self.compile_s or 0.0)
+        train_s -= self.curves.eval_s - self.eval_s_before
+        steady = (derived.num_updates - self.first_update - 1) * derived.frames_per_update
+        self.status(
+            "finished",
+            compilations=self.learner.trace_count,
+            sps_after_compile=steady / train_s if train_s > 0 and steady > 0 else None,
+        )

@@ -26,8 +26,9 @@ def is_seeds_dir(path: Path) -> bool:
     return (Path(path) / SEEDS_FILE).is_file()
 
 
-def create_seeds_dir(path: Path, count: int, config: dict) -> Path:
-    """A new seeds directory for ``count`` seeds of ``config`` (a run's config.json)."""
+def create_seeds_dir(path: Path, count: int, config: dict, vmap: bool = False) -> Path:
+    """A new seeds directory for ``count`` seeds of ``config`` (a run's config.json);
+    ``vmap``: a baseline's seeds train in one program."""
     path = Path(path)
     if count < 1:
         raise RunDirError(f"--seeds must be >= 1, got {count}")
@@ -36,6 +37,7 @@ def create_seeds_dir(path: Path, count: int, config: dict) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     base = int(config.get("seed", 0))
     spec = {"kind": "seeds", "count": count, "seeds": [base + k for k in range(count)]}
+    spec["vmap"] = bool(vmap)
     write_json_atomic(path / SEEDS_FILE, spec | {"config": config})
     return path
 

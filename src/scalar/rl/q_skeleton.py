@@ -81,6 +81,8 @@ class QSkeleton:
         self.tx = make_q_optimizer(config.max_grad_norm)
         self.trace_count = 0
         self.update = jax.jit(self._update, donate_argnums=0)
+        self.update_seeds = jax.jit(jax.vmap(self._update), donate_argnums=0)
+        """One update of several seeds' states stacked on a leading axis (one program)."""
 
     def new_state(self, variables: dict, runner: Runner, key: jax.Array) -> QState:
         return QState(

@@ -244,6 +244,8 @@ class PPOSkeleton:
         self.tx = self.make_tx()
         self.trace_count = 0
         self.update = jax.jit(self._update, donate_argnums=0)
+        self.update_seeds = jax.jit(jax.vmap(self._update), donate_argnums=0)
+        """One update of several seeds' states stacked on a leading axis (one program)."""
 
     def make_tx(self) -> optax.GradientTransformation:
         return make_optimizer(self.config.max_grad_norm)
