@@ -114,6 +114,7 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
         (["train", "--goal", "place_table", "--llm", "openai:gpt-4o"], "OPENAI_API_KEY"),
         (["train", "--goal", "place_table", "--llm-budget-usd", "-1"], "--llm-budget-usd"),
         (["train", "--goal", "place_table", "--analysis-k", "0"], "--analysis-k"),
+        (["train", "--goal", "place_table", "--max-skills", "4"], "more than --max-skills 4"),
     ],
 )
 def test_train_bad_input_is_one_line_exit_2(args, message, monkeypatch):

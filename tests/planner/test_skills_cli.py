@@ -108,6 +108,57 @@ def test_kb_validate_reports_every_problem(invoke) -> None:
         assert words in out, out
 
 
+def _broken(tmp_path: Path, edit) -> str:
+    data = json.loads(Path(TRUE_CLASSIC).read_text())
+    edit(data)
+    path = tmp_path / "kb.json"
+    path.write_text(json.dumps(data))
+    return str(path)
+
+
+def test_kb_validate_paths_and_one_root_cause_after_a_skill_fails(invoke, tmp_path) -> None:
+    """Collect Wood (skills[0]) fails to parse: the paths after it stay the file's, and
+    the skills that need wood are one error, not thirty."""
+
+    def break_wood(data):
+        data["skills"][0]["gain"]["wood"]["expression"] = "lambda n: n +"
+
+    result = invoke("kb", "validate", _broken(tmp_path, break_wood))
+    assert result.exit_code == 1
+    out = result.stdout
+    assert "skills[0].gain.wood.expression (Collect Wood): malformed" in out
+    assert "skills[1].requirements.wood (Place Table): can never run" in out
+    assert "did not parse: 'Collect Wood'" in out and "also needed by 'Make Wood Pickaxe'" in out
+    assert "6 more skills can never run because of the above: 'Collect Stone'" in out
+    assert sum("can never run" in line for line in out.splitlines()) == 2
+    assert "; 5 error(s)" in out
+
+
+def test_kb_validate_refuses_more_skills_than_k_max(invoke) -> None:
+    result = invoke("kb", "validate", TRUE_CLASSIC, "--max-skills", "8")
+    assert result.exit_code == 1
+    assert "22 skills, more than K_max = 8" in result.stdout
+
+
+def test_kb_validate_finds_eq_targets_that_can_never_fire(invoke, tmp_path) -> None:
+    def eq(target):
+        def edit(data):
+            data["skills"][0]["termination"] = [{"factor": "wood", "op": "eq", "target": target}]
+
+        return edit
+
+    for target, words in (
+        ("lambda n: 12", "wood == 12 is outside 0..9"),
+        ("lambda n: 2.5", "whole"),
+    ):
+        result = invoke("kb", "validate", _broken(tmp_path, eq(target)))
+        assert (
+            result.exit_code == 1 and "can never fire" in result.stdout and words in result.stdout
+        )
+    result = invoke("kb", "validate", _broken(tmp_path, eq("lambda n: 3")))
+    assert result.exit_code == 0, result.stdout
+
+
 def test_kb_validate_unreadable_file(invoke, tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{")

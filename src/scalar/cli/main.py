@@ -48,6 +48,7 @@ def _scalar_config(
     recipes=None,
     eval_every=None,
     eval_episodes=256,
+    max_skills=32,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -78,6 +79,8 @@ def _scalar_config(
         fail(f"--kb {kb}: no such file")
     if eval_every is not None and eval_every < 0:
         fail(f"--eval-every must be >= 0 (0: no curves), got {eval_every}")
+    if max_skills < 1:
+        fail(f"--max-skills must be >= 1, got {max_skills}")
     if eval_episodes < 1:
         fail(f"--eval-episodes must be >= 1, got {eval_episodes}")
     try:
@@ -92,10 +95,14 @@ def _scalar_config(
 
             check_trxl(ppo)
             scalar = ScalarConfig(
-                shared_layers=0, depth=2, backbone="trxl", memory_restores=memory_restores
+                max_skills=max_skills,
+                shared_layers=0,
+                depth=2,
+                backbone="trxl",
+                memory_restores=memory_restores,
             )
         else:
-            scalar = ScalarConfig(shared_layers=shared_layers)
+            scalar = ScalarConfig(max_skills=max_skills, shared_layers=shared_layers)
         derive(ppo, frames_per_skill)
         cfg = TrainRunConfig(
             EnvConfig(name=env, recipes=parse_recipes(recipes, env)),
@@ -115,6 +122,11 @@ def _scalar_config(
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:
             fail(f"--kb {kb} is a {knowledge.env!r} knowledge base, not {env!r}")
+        if len(knowledge.skills) > max_skills:
+            fail(
+                f"the KB has {len(knowledge.skills)} skills, more than --max-skills {max_skills} "
+                "(K_max, the experts a run allocates)"
+            )
         from scalar.planner import plan as make_plan
         from scalar.symbolic.registry import get_registry
 
@@ -256,6 +268,7 @@ def train_cmd(
     seeds: int = typer.Option(
         1, help="Independent seeds (seed, seed+1, ...) into OUT/seed-K/; eval aggregates."
     ),
+    max_skills: int = typer.Option(32, help="K_max: experts allocated (the KB's skills)."),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -286,6 +299,7 @@ def train_cmd(
         recipes,
         eval_every,
         eval_episodes,
+        max_skills,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

@@ -85,6 +85,7 @@ def validate_command(
     goals: list[str] = typer.Option(
         [], "--goal", help="Also check this goal is reachable (repeatable)."
     ),
+    max_skills: int = typer.Option(32, help="K_max: the most skills a run allocates experts for."),
 ) -> None:
     """Report every problem of a KB at once: fields, expressions, keys, cycles, goals, and 3.1 filtering."""
     from scalar.planner import graph_problems, validate_skills
@@ -97,7 +98,16 @@ def validate_command(
     kb, problems = kb_problems(data)
     checked = kb or partial_kb(data)
     if checked is not None:
-        problems += graph_problems(checked, extra_goals=goals)
+        positions, named = _file_positions(data)
+        kept = {s.skill_name for s in checked.skills}
+        unparsed = [n for n in named if n not in kept]
+        problems += graph_problems(
+            checked,
+            extra_goals=goals,
+            positions=positions,
+            unparsed=unparsed,
+            max_skills=max_skills,
+        )
     errors = [p for p in problems if p.severity == "error"]
     warnings = len(problems) - len(errors)
     count = f"{len(checked.skills)} skills" if checked is not None else "no usable skills"
@@ -113,6 +123,17 @@ def validate_command(
             typer.echo(f"  discarded {item.skill!r}: {item.reason}")
     if errors:
         raise typer.Exit(1)
+
+
+def _file_positions(data) -> tuple[dict[str, int], list[str]]:
+    """Each skill's index in the file (first of a name), and every name in file order."""
+    positions: dict[str, int] = {}
+    raw = data.get("skills") if isinstance(data, dict) else None
+    for i, skill in enumerate(raw if isinstance(raw, list) else []):
+        name = skill.get("skill_name") if isinstance(skill, dict) else None
+        if isinstance(name, str):
+            positions.setdefault(name, i)
+    return positions, list(positions)
 
 
 def schema_command(

@@ -114,25 +114,72 @@ def _infeasible(spec: SkillSpec, reach: Reachability) -> str:
 
 
 def graph_problems(
-    kb: KnowledgeBase, registry: FactorRegistry | None = None, extra_goals: Sequence[str] = ()
+    kb: KnowledgeBase,
+    registry: FactorRegistry | None = None,
+    extra_goals: Sequence[str] = (),
+    positions: Mapping[str, int] | None = None,
+    unparsed: Sequence[str] = (),
+    max_skills: int | None = None,
 ) -> list[Problem]:
-    """Cycles, skills that can never run, redundant skills and unreachable goals."""
+    """Cycles, skills that can never run, redundant skills and unreachable goals.
+
+    ``positions`` maps a skill to its index in the file (``kb`` may hold only the
+    skills that parsed, so its own order is not the file's); ``unparsed`` names the
+    skills left out. A skill that cannot run only because the skills it needs cannot
+    run is not an error of its own: those are listed once, after their causes.
+    ``max_skills`` is K_max, the experts a run allocates."""
     registry = registry or get_registry(kb.env)
     reach = reachability(kb.skills, registry, initial_state(registry))
-    index = {s.skill_name: i for i, s in enumerate(kb.skills)}
+    index = dict(positions) if positions is not None else {}
+    for i, s in enumerate(kb.skills):
+        index.setdefault(s.skill_name, i)
     cycles = blocked_cycles(reach)
     problems = [Problem("skills", cycle_message(reach, cycle)) for cycle in cycles]
+    if max_skills is not None and len(kb.skills) + len(unparsed) > max_skills:
+        count = len(kb.skills) + len(unparsed)
+        message = (
+            f"{count} skills, more than K_max = {max_skills} (the experts a run allocates, "
+            "--max-skills); raise it or split the KB"
+        )
+        problems.append(Problem("skills", message))
     in_cycle = {name for cycle in cycles for name in cycle}
-    for spec in kb.skills:
-        if spec.skill_name in reach.skill_layer or spec.skill_name in in_cycle:
-            continue
+    blocked = [
+        s
+        for s in kb.skills
+        if s.skill_name not in reach.skill_layer and s.skill_name not in in_cycle
+    ]
+    gains_of_blocked = {key for s in blocked for key in s.gain}
+    left_out = (
+        f"; left out because they did not parse: {', '.join(repr(n) for n in unparsed)}"
+        if unparsed
+        else ""
+    )
+    needs: dict[str, list[tuple[str, int]]] = {}  # a missing key -> (skill, level) needing it
+    missing_of: dict[str, list[str]] = {}
+    for spec in blocked:
+        missing_of[spec.skill_name] = []
         for key, expr in spec.requirements.items():
             level = expr.ceil(1)
-            if key in registry and reach.level(key) < level:  # unknown keys are reported by load
-                why = explain(reach, key, level).message
-                path = f"skills[{index[spec.skill_name]}].requirements.{key}"
-                message = f"can never run: {key} >= {level} is unreachable ({why})"
-                problems.append(Problem(path, message, skill=spec.skill_name))
+            if key in registry and reach.level(key) < level:  # unknown keys: load's
+                missing_of[spec.skill_name].append(key)
+                needs.setdefault(key, []).append((spec.skill_name, level))
+    reported = set()
+    for key, needers in needs.items():
+        if key in gains_of_blocked:
+            continue  # a skill gains it but cannot run itself: a consequence
+        name, level = needers[0]
+        why = explain(reach, key, level).message
+        others = [n for n, _ in needers[1:]]
+        also = f"; also needed by {', '.join(repr(n) for n in others)}" if others else ""
+        message = f"can never run: {key} >= {level} is unreachable ({why}{left_out}){also}"
+        path = f"skills[{index[name]}].requirements.{key}"
+        problems.append(Problem(path, message, skill=name))
+        reported.update(n for n, _ in needers)
+    consequences = [s.skill_name for s in blocked if s.skill_name not in reported]
+    if consequences:
+        names = ", ".join(repr(n) for n in consequences)
+        message = f"{len(consequences)} more skills can never run because of the above: {names}"
+        problems.append(Problem("skills", message))
     for item in validate_skills(kb, registry).discarded:
         if item.reason.startswith("not novel"):
             problems.append(

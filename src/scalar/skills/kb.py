@@ -138,6 +138,19 @@ def _count_problems(spec: SkillSpec, registry: FactorRegistry, path: str) -> lis
         cap = registry[key].cap if key in registry else None
         if cap is not None and req.ceil(1) > cap:
             add(f"requirements.{key}", f"requires {req.ceil(1)} at n=1, above the cap {cap}")
+    for i, cond in enumerate(spec.termination or ()):
+        if cond.op == "eq" and cond.target.a == 0 and cond.factor in registry:
+            value, cap = cond.target.b, registry[cond.factor].cap
+            if value != int(value):
+                add(
+                    f"termination[{i}].target",
+                    f"can never fire: {cond.factor} is a whole number, never {value}",
+                )
+            elif value < 0 or (cap is not None and value > cap):
+                add(
+                    f"termination[{i}].target",
+                    f"can never fire: {cond.factor} == {value} is outside 0..{cap}",
+                )
     for key, cons in spec.consumption.items():
         out.extend(_superset_problem(spec, key, cons, f"{path}.consumption.{key}"))
         if key in registry and _is_durable(registry, key):
