@@ -49,6 +49,7 @@ def _scalar_config(
     eval_every=None,
     eval_episodes=256,
     max_skills=32,
+    total_frames=None,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -81,6 +82,8 @@ def _scalar_config(
         fail(f"--eval-every must be >= 0 (0: no curves), got {eval_every}")
     if max_skills < 1:
         fail(f"--max-skills must be >= 1, got {max_skills}")
+    if total_frames is not None and total_frames <= 0:
+        fail(f"--total-frames must be > 0, got {total_frames}")
     if eval_episodes < 1:
         fail(f"--eval-episodes must be >= 1, got {eval_episodes}")
     try:
@@ -111,6 +114,7 @@ def _scalar_config(
             goal,
             str(kb.absolute()) if kb else None,
             frames_per_skill,
+            total_frames,
             reset_prob,
             graduate_at,
             seed=seed,
@@ -269,6 +273,11 @@ def train_cmd(
         1, help="Independent seeds (seed, seed+1, ...) into OUT/seed-K/; eval aggregates."
     ),
     max_skills: int = typer.Option(32, help="K_max: experts allocated (the KB's skills)."),
+    total_frames: int | None = typer.Option(
+        None,
+        help="The whole run's budget (paper: 1e9): prerequisites take up to --frames-per-skill "
+        "each, the goal what remains.",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -300,6 +309,7 @@ def train_cmd(
         eval_every,
         eval_episodes,
         max_skills,
+        total_frames,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

@@ -160,7 +160,7 @@ class CurriculumView:
             TextColumn("success {task.fields[success]:>5.1%}"),
             TextColumn("on-target {task.fields[target]:>4.0%}"),
             TextColumn("{task.fields[sps]:>7,.0f} SPS"),
-            TextColumn("total {task.fields[frames]:,}"),
+            TextColumn("total {task.fields[frames]:,}{task.fields[of_total]}"),
             TimeElapsedColumn(),
             console=console,
         )
@@ -187,7 +187,7 @@ class CurriculumView:
                 f"{self.skill}: {record['skill_frames']:,}/{budget:,} skill frames  "
                 f"success {record['success_rate']:.1%}  "
                 f"on-target {record['target_frame_fraction']:.0%}  {record['sps']:,.0f} SPS  "
-                f"total {record['frames']:,}",
+                f"total {record['frames']:,}{_of_total(record)}",
                 force=new_skill,
             )
             return
@@ -204,6 +204,7 @@ class CurriculumView:
                 target=0.0,
                 sps=0.0,
                 frames=0,
+                of_total=_of_total(record),
             )
         self.progress.update(
             self.task,
@@ -249,6 +250,12 @@ def print_scalar_bench(result: dict, console: Console | None = None) -> None:
         if k != "ppo":
             table.add_row(f"scalar, {k} skills", f"{sps:,.0f}", f"{sps / ppo:.3f}")
     console.print(table)
+
+
+def _of_total(record: dict) -> str:
+    """``/1,000,000,000`` when the run has a --total-frames budget."""
+    total = record.get("total_budget")
+    return f"/{total:,}" if total else ""
 
 
 def print_seed_table(summary: dict, console: Console | None = None, rows: int = 24) -> None:

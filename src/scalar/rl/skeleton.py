@@ -307,7 +307,7 @@ class PPOSkeleton:
         batch = self.batch(state, rollout, adv, targets)
         cfg = self.config
         lr = annealed_lr(
-            self.ppo_hyper(state).lr, state.update_step, self.derived.num_updates, cfg.anneal_lr
+            self.ppo_hyper(state).lr, state.update_step, self.anneal_horizon(state), cfg.anneal_lr
         )
         trained = self.trainable(state)
         params, opt_state, loss = ppo_epochs(
@@ -328,6 +328,10 @@ class PPOSkeleton:
         metrics = self.metrics(state, rollout, stats) | {"loss": loss._asdict(), "lr": lr}
         metrics["nonfinite"] = (~finite).astype(jnp.float32)
         return state.replace(key=key, update_step=state.update_step + 1), metrics
+
+    def anneal_horizon(self, state):
+        """Updates over which the lr anneals to 0: the run's (SCALAR: the skill's budget)."""
+        return self.derived.num_updates
 
     def learning_rates(self, state, lr):
         """The lr the epochs apply: a scalar, or a prefix tree of the trained params."""

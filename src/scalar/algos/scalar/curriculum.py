@@ -45,6 +45,9 @@ class TrainRunConfig:
     kb_path: str | None = None
     """None: the bundled (hand-written) KB of the env."""
     frames_per_skill: int = 100_000_000
+    total_frames: int | None = None
+    """The run's whole budget (paper: 1e9): each prerequisite takes up to
+    ``frames_per_skill`` of it and the goal skill what remains. None: no total."""
     reset_prob: float = 0.9
     graduate_at: float = 0.3
     goal_success: float = 0.99
@@ -84,6 +87,7 @@ class TrainRunConfig:
                     "goal",
                     "kb_path",
                     "frames_per_skill",
+                    "total_frames",
                     "reset_prob",
                     "graduate_at",
                     "goal_success",
@@ -168,6 +172,18 @@ class _SkillRun:
 
     spent_updates: int = 0
     analyzed: bool = False
+    budget: int | None = None
+    """Updates this skill may spend, fixed when it first starts (see ``_budget``)."""
+
+
+def _budget(cfg: TrainRunConfig, derived, used_frames: int, is_goal: bool) -> int:
+    """A skill's budget in updates: ``frames_per_skill``, or with ``total_frames`` the
+    least of that and what remains, the goal taking all that remains."""
+    per_skill = derived.num_updates
+    if cfg.total_frames is None:
+        return per_skill
+    left = max(0, cfg.total_frames - used_frames) // derived.frames_per_update
+    return left if is_goal else min(per_skill, left)
 
 
 def train_scalar(
@@ -204,6 +220,7 @@ def train_scalar(
     total_frames = sum(r.frames for r in library.records)
     restarts: dict[str, int] = {}
     runs: dict[str, _SkillRun] = {}
+    budget_spent = False
     resumed = bool(library.records) or library.params is not None
     prior_wall = float(run.status.get("wall_time_s") or 0.0) if resumed else 0.0
     began = time.perf_counter()
@@ -219,6 +236,8 @@ def train_scalar(
         run.set_status(
             state_name,
             frames=total_frames,
+            total_frames=cfg.total_frames,
+            frames_per_skill=cfg.frames_per_skill,
             skills_done=len(library.records),
             wall_time_s=prior_wall + time.perf_counter() - began,
             **curves.status(),
@@ -231,13 +250,18 @@ def train_scalar(
             break
         target = steps[-1]
         skill_run = runs.setdefault(target.skill, _SkillRun())
+        if skill_run.budget is None:
+            skill_run.budget = _budget(cfg, learner.derived, total_frames, is_goal)
+        if skill_run.budget <= skill_run.spent_updates:
+            budget_spent = True  # --total-frames is used up before this skill could train
+            break
         plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], cfg.scalar.max_plan)
-        state = learner.set_task(state, table, plan)
+        state = learner.set_task(state, table, plan, skill_run.budget)
         threshold = cfg.goal_success if is_goal else cfg.graduate_at
         tracker = SkillProgress()
         start, frames, target_frames = time.perf_counter(), 0, 0.0
         outcome = None
-        for _ in range(learner.derived.num_updates - skill_run.spent_updates):
+        for _ in range(skill_run.budget - skill_run.spent_updates):
             state, metrics = learner.update(state)
             metrics = jax.device_get(metrics)
             check_finite(metrics, skill_run.spent_updates + 1)
@@ -248,6 +272,7 @@ def train_scalar(
             record = _record(
                 cfg, metrics, target.skill, steps, tracker, frames, total_frames + frames, start
             )
+            record["skill_budget"] = skill_run.budget * learner.derived.frames_per_update
             for sink in sinks:
                 sink.write(record)
             if progress:
@@ -271,7 +296,7 @@ def train_scalar(
                     break
             if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
                 break
-        spent = skill_run.spent_updates >= learner.derived.num_updates
+        spent = skill_run.spent_updates >= skill_run.budget
         if (
             (outcome is None or not outcome.changed)
             and cfg.analysis.enabled
@@ -317,7 +342,7 @@ def train_scalar(
         wall = prior_wall + time.perf_counter() - began
         args = (table, goal_plan, goal_steps)
         curves.evaluate(state.params, total_frames, wall, *args, headline=_goal)
-    status("finished", compilations=learner.trace_count)
+    status("finished", compilations=learner.trace_count, budget_spent=budget_spent)
     return library
 
 
@@ -354,6 +379,7 @@ def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
         "frames": total,
         "skill_frames": frames,
         "skill_budget": cfg.frames_per_skill,
+        "total_budget": cfg.total_frames,
         "sps": frames / max(now - start, 1e-9),
         "success_rate": tracker.rate,
         "target_frame_fraction": float(metrics["target_frames"]) / float(metrics["frames"]),

@@ -97,6 +97,7 @@ def moe_config(scalar: ScalarConfig, obs_dim: int, num_actions: int, hidden: int
 class ScalarHyper:
     ppo: PPOHyper
     reset_prob: jnp.ndarray  # () Frontier Checkpointing restore probability
+    horizon: jnp.ndarray  # () float32: the current skill's budget in updates (lr anneal)
 
 
 @struct.dataclass
@@ -179,7 +180,11 @@ class ScalarLearner(PPOSkeleton):
             params=params,
             opt_state=self.tx.init(params),
             chain=self._reset_chain(env_key, table, plan, self.frontier_template()),
-            hyper=ScalarHyper(PPOHyper.from_config(self.ppo), jnp.float32(reset_prob)),
+            hyper=ScalarHyper(
+                PPOHyper.from_config(self.ppo),
+                jnp.float32(reset_prob),
+                jnp.float32(self.derived.num_updates),
+            ),
             table=table,
             plan=plan,
             key=key,
@@ -197,12 +202,17 @@ class ScalarLearner(PPOSkeleton):
                 f"{self.network_config.max_active} (ScalarConfig.max_active)"
             )
 
-    def set_task(self, state: ScalarState, table: SkillTable, plan: PlanArrays) -> ScalarState:
-        """Switch to a new plan (and table): fresh worlds, lr schedule restarts."""
+    def set_task(
+        self, state: ScalarState, table: SkillTable, plan: PlanArrays, updates: int | None = None
+    ) -> ScalarState:
+        """Switch to a new plan (and table): fresh worlds, lr schedule restarts and anneals
+        over ``updates`` (default: ``frames_per_skill``'s), which is data: no recompile."""
         self.check_plan(plan)
         table, plan = _own(table), _own(plan)
         key, env_key = jax.random.split(state.key)
+        horizon = jnp.float32(updates if updates is not None else self.derived.num_updates)
         return state.replace(
+            hyper=state.hyper.replace(horizon=horizon),
             chain=self._reset_chain(env_key, table, plan, self.frontier_template()),
             table=table,
             plan=plan,
@@ -249,6 +259,9 @@ class ScalarLearner(PPOSkeleton):
 
     def ppo_hyper(self, state: ScalarState) -> PPOHyper:
         return state.hyper.ppo
+
+    def anneal_horizon(self, state: ScalarState):
+        return state.hyper.horizon
 
     def step(self, state: ScalarState, chain_state: ChainState, key):
         t = self.transition(state, chain_state, (), key)
