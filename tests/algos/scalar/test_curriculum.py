@@ -17,6 +17,7 @@ from scalar.analysis.revision import Revision
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir
 from scalar.rl.config import PPOConfig
+from scalar.skills.expressions import CountExpr
 
 TRUE_KB = str(Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.json")
 
@@ -105,3 +106,40 @@ def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path, network):
         reloaded = load_library(run.path / "library")
         assert reloaded.backbone.kind == "trxl" and set(reloaded.params) == {"backbone", "heads"}
         assert TrainRunConfig.from_dict(run.config).ppo == ppo
+
+
+class GrowPlan:
+    """Scripted analyst: Place Table suddenly needs a sapling (one more plan step)."""
+
+    name = "scripted"
+
+    def review(self, spec, kb, evidence):
+        if spec.skill_name != "Place Table" or "sapling" in spec.requirements:
+            return None
+        requirements = {**spec.requirements, "sapling": CountExpr(0, 1)}
+        new = spec.model_copy(update={"requirements": requirements})
+        return Revision(new, self.name, ("needs a sapling",))
+
+
+def test_a_revision_past_the_compiled_shapes_is_refused_and_the_run_goes_on(tmp_path):
+    """A plan that would outgrow max_plan (or the routing bound) cannot be trained by the
+    compiled program: the revision is logged as refused, never a crash mid-run."""
+    ppo, _ = NETWORKS["fc"]
+    cfg = TrainRunConfig(
+        EnvConfig("classic"),
+        ppo,
+        ScalarConfig(max_skills=24, max_plan=2),
+        goal="place_table",
+        kb_path=TRUE_KB,
+        frames_per_skill=8 * 16 * 2,
+        graduate_at=1.0,
+        analysis=AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01),
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    library = train_scalar(cfg, run, analyst=GrowPlan())
+    assert [r.skill for r in library.records] == ["Collect Wood", "Place Table"]
+    lines = [json.loads(x) for x in (run.path / "analysis.jsonl").read_text().splitlines()]
+    refused = [x for x in lines if x.get("refused")]
+    assert refused and "more than max_plan 2" in refused[0]["refused"]
+    assert not (run.path / "specs" / "place_table.v1.json").exists()
+    assert run.status["state"] == "finished"

@@ -158,17 +158,31 @@ class TrajectoryAnalysis:
             return None
         problem = self._unplannable(replace_skill(kb, revision.spec))
         if problem:
-            self._log(spec, None, evidence, refused=f"goal {self.goal!r} unplannable: {problem}")
+            self._log(spec, None, evidence, refused=problem)
             return None
         self._save_version(spec, revision, evidence)
         return revision
 
     def _unplannable(self, kb: KnowledgeBase) -> str | None:
-        """Why ``kb`` can no longer reach the goal (e.g. a cycle), or None."""
+        """Why a run cannot go on with ``kb``, or None: the goal no longer plans (e.g. a
+        cycle), or its plan outgrows the shapes the run compiled (plan length, the
+        routing bound, K_max). Such a revision is refused and the run goes on."""
         try:
-            make_plan(kb, self.goal)
+            steps = make_plan(kb, self.goal).steps
         except (PlanningError, ValueError) as err:
-            return str(err).splitlines()[0]
+            return f"goal {self.goal!r} unplannable: {str(err).splitlines()[0]}"
+        scalar = self.learner.scalar
+        bound = self.learner.network_config.max_active
+        distinct = len({s.skill for s in steps})
+        if len(steps) > scalar.max_plan:
+            return f"the plan would have {len(steps)} steps, more than max_plan {scalar.max_plan}"
+        if distinct > bound:
+            return (
+                f"the plan would route {distinct} distinct skills, more than the run's routing "
+                f"bound {bound} (ScalarConfig.max_active)"
+            )
+        if len(kb.skills) > scalar.max_skills:
+            return f"the KB would hold {len(kb.skills)} skills, more than K_max {scalar.max_skills}"
         return None
 
     def _log(
