@@ -79,6 +79,10 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     assert after[0] == before[0]  # the skill trained before the kill is intact
     status = json.loads((run / "status.json").read_text())
     assert status["state"] == "finished" and status["skills_done"] == 3
+    # the frames the killed attempt spent are counted, not lost: status counts all spent
+    metrics = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert status["frames"] == metrics[-1]["frames"]
+    assert status["frames"] >= sum(r["frames"] for r in after)
     # a finished run cannot be resumed, and eval reads it
     result = runner.invoke(app, ["resume", str(run)])
     assert result.exit_code == 2 and "already finished" in result.output

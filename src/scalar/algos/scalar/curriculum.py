@@ -217,7 +217,11 @@ def train_scalar(
     state = learner.init(key, table, first, cfg.reset_prob)
     if library.params is not None:
         state = state.replace(params=library.params, opt_state=learner.tx.init(library.params))
-    total_frames = sum(r.frames for r in library.records)
+    # frames spent: the library's skills, and on a resume also what the run spent on
+    # attempts it then discarded (refined skills, the skill a crash interrupted), as its
+    # last metrics record counts them; budgets and curves go on from there
+    spent = [r.get("frames", 0) for r in run.read_metrics()[-1:]]
+    total_frames = max([sum(r.frames for r in library.records), *spent])
     restarts: dict[str, int] = {}
     runs: dict[str, _SkillRun] = {}
     budget_spent = False
