@@ -234,6 +234,9 @@ def print_scalar_eval(result: dict, console: Console | None = None) -> None:
     console.print(
         "achievements: " + ", ".join(f"{k} {v['rate']:.0%}" for k, v in top if v["rate"] > 0)
     )
+    if result.get("ungraduated"):
+        below = ", ".join(f"{k} ({v:.0%} in training)" for k, v in result["ungraduated"].items())
+        console.print(f"[yellow]the plan rests on skills that never graduated:[/] {below}")
 
 
 def print_scalar_bench(result: dict, console: Console | None = None) -> None:

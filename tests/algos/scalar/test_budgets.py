@@ -29,6 +29,7 @@ def _run(tmp_path, total: int | None):
         frames_per_skill=4 * PER_UPDATE,
         total_frames=total,
         graduate_at=1.0,  # nothing graduates early: every budget is spent
+        max_retrains=0,
         analysis=AnalysisConfig(enabled=False),
     )
     run = RunDir.create(tmp_path / f"run-{total}", cfg.to_dict())

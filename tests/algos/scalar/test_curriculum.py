@@ -143,3 +143,45 @@ def test_a_revision_past_the_compiled_shapes_is_refused_and_the_run_goes_on(tmp_
     assert refused and "more than max_plan 2" in refused[0]["refused"]
     assert not (run.path / "specs" / "place_table.v1.json").exists()
     assert run.status["state"] == "finished"
+
+
+class KeepAll:
+    """Scripted analyst that never revises (and counts its reviews)."""
+
+    name = "scripted"
+
+    def __init__(self):
+        self.kinds = []
+
+    def review(self, spec, kb, evidence):
+        self.kinds.append((spec.skill_name, evidence.kind))
+
+
+def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_path):
+    """Algorithm 1: a prerequisite that spends its budget between the failure threshold
+    and graduation gets success and failure analysis, then one more budget; after that
+    the curriculum builds on it, and evaluation says the plan rests on it."""
+    from scalar.algos.scalar.evaluate import evaluate_scalar
+
+    ppo, _ = NETWORKS["fc"]
+    cfg = TrainRunConfig(
+        EnvConfig("classic"),
+        ppo,
+        ScalarConfig(max_skills=24, max_plan=4),
+        goal="place_table",
+        kb_path=TRUE_KB,
+        frames_per_skill=8 * 16 * 2,
+        graduate_at=1.0,
+        analysis=AnalysisConfig(record_steps=32, max_rounds=1, failure_below=0.0),
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    analyst = KeepAll()
+    library = train_scalar(cfg, run, analyst=analyst)
+    wood, table = library.records
+    assert (wood.skill, wood.retrains, wood.graduated) == ("Collect Wood", 1, False)
+    assert table.retrains == 0  # the goal is not retrained: it takes its budget
+    kinds = [k for name, k in analyst.kinds if name == "Collect Wood"]
+    assert kinds.count("failure") >= 1  # reviewed at the end of its first budget
+    assert run.status["frames"] == 3 * 2 * 8 * 16  # two budgets of wood, one of the goal
+    result = evaluate_scalar(library, cfg.env, cfg.goal, 4, episodes=2, max_steps=10)
+    assert set(result["ungraduated"]) == {"Collect Wood", "Place Table"}

@@ -56,6 +56,10 @@ class TrainRunConfig:
     """Episodes on the target needed before a success rate counts."""
     max_restarts: int = 3
     """Refinements (restarts) allowed per skill before its spec is kept as is."""
+    max_retrains: int = 1
+    """Algorithm 1: a prerequisite that spends its budget between the failure threshold
+    and ``graduate_at``, and whose analysis changes nothing, trains this many more
+    budgets (from where it stands) before the curriculum builds on it ungraduated."""
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
     llm: LLMSettings = field(default_factory=LLMSettings)
@@ -93,6 +97,7 @@ class TrainRunConfig:
                     "goal_success",
                     "min_attempts",
                     "max_restarts",
+                    "max_retrains",
                     "seed",
                     "eval_every",
                     "eval_episodes",
@@ -223,6 +228,7 @@ def train_scalar(
     spent = [r.get("frames", 0) for r in run.read_metrics()[-1:]]
     total_frames = max([sum(r.frames for r in library.records), *spent])
     restarts: dict[str, int] = {}
+    retrains: dict[str, int] = {}
     runs: dict[str, _SkillRun] = {}
     budget_spent = False
     resumed = bool(library.records) or library.params is not None
@@ -309,7 +315,29 @@ def train_scalar(
         ):
             context = {"success_rate": tracker.rate, "frames": frames}
             outcome = analysis.on_failure(state, kb, steps, context)
+        retrain = False
+        if (
+            (outcome is None or not outcome.changed)
+            and spent
+            and not is_goal
+            and cfg.analysis.failure_below <= tracker.rate < threshold
+        ):
+            # Algorithm 1: below graduation but not failing; analyse its successes and
+            # its failures, and if the spec stands, train it further (bounded)
+            if cfg.analysis.enabled:
+                context = {"success_rate": tracker.rate, "frames": frames}
+                outcome = analysis.on_success(state, kb, steps, library.trained, context)
+                if not outcome.changed:
+                    outcome = analysis.on_failure(state, kb, steps, context)
+            unchanged = outcome is None or not outcome.changed
+            if unchanged and retrains.get(target.skill, 0) < cfg.max_retrains:
+                retrains[target.skill] = retrains.get(target.skill, 0) + 1
+                retrain = True
         total_frames += frames
+        if retrain:  # the same expert, a fresh budget and lr schedule
+            runs[target.skill] = _SkillRun(analyzed=True)
+            status("running")
+            continue
         if outcome is not None and _apply_outcome(outcome, target.skill, restarts, cfg):
             kb = outcome.kb
             if outcome.target is not None:
@@ -335,6 +363,7 @@ def train_scalar(
                 graduated=tracker.rate >= threshold,
                 target_frame_fraction=target_frames / max(frames, 1),
                 restarts=restarts.get(target.skill, 0),
+                retrains=retrains.get(target.skill, 0),
             )
         )
         library.params = jax.device_get(state.params)  # a host copy: updates donate state

@@ -141,4 +141,11 @@ def evaluate_scalar(
     table = compile_skills(kb.skills, evaluator.env.registry, max_skills=library.moe.max_skills)
     plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], max_plan)
     result = evaluator(library.params, table, plan, steps, seed, progress)
-    return {**{k: result[k] for k in ("policy", "env", "recipes")}, "goal": goal} | result
+    last = {r.skill: r for r in library.records}  # the latest training of each skill
+    ungraduated = {
+        s.skill: last[s.skill].success_rate
+        for s in steps
+        if s.skill in last and not last[s.skill].graduated
+    }
+    head = {**{k: result[k] for k in ("policy", "env", "recipes")}, "goal": goal}
+    return head | result | {"ungraduated": ungraduated}

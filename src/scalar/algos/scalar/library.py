@@ -39,6 +39,8 @@ class SkillRecord:
     graduated: bool
     target_frame_fraction: float
     restarts: int = 0
+    retrains: int = 0
+    """Extra budgets it trained for below graduation (Algorithm 1; ``max_retrains``)."""
 
 
 @dataclass
