@@ -1,6 +1,7 @@
 """Run directories and self-describing checkpoints."""
 
 import json
+import os
 from dataclasses import asdict
 
 import jax
@@ -170,3 +171,35 @@ def test_run_files_of_the_wrong_kind_are_run_dir_errors(tmp_path, status, words)
     target.write_bytes(status) if isinstance(status, bytes) else target.write_text(status)
     with pytest.raises(RunDirError, match=words):
         RunDir.open(run)
+
+
+def _create_in_child(path: str, go, out) -> None:
+    from scalar.experiments.rundir import RunDir, RunDirError
+
+    go.wait()
+    try:
+        RunDir.create(path, {"algo": "ppo-fc", "who": os.getpid()})
+        out.put("owner")
+    except RunDirError:
+        out.put("refused")
+
+
+def test_a_hundred_races_for_one_directory_have_one_owner_each(tmp_path):
+    """Two processes create a run on the same --out at the same moment, 100 times:
+    every time exactly one owns it, the other is refused, and config.json is the owner's."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    for i in range(100):
+        path = tmp_path / f"race-{i}"
+        go, out = ctx.Event(), ctx.Queue()
+        racers = [ctx.Process(target=_create_in_child, args=(str(path), go, out)) for _ in "ab"]
+        for p in racers:
+            p.start()
+        go.set()
+        for p in racers:
+            p.join(30)
+        results = sorted(out.get(timeout=5) for _ in racers)
+        assert results == ["owner", "refused"], (i, results)
+        owner = json.loads((path / "config.json").read_text())["who"]
+        assert owner in {p.pid for p in racers}
