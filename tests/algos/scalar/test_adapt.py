@@ -7,12 +7,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from scalar_tasks import place_table_run
 from typer.testing import CliRunner
 
 from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
 from scalar.algos.scalar.library import load_library
-from scalar.algos.scalar.review import AnalysisConfig, TrajectoryAnalysis
+from scalar.algos.scalar.review import TrajectoryAnalysis
 from scalar.analysis.trajectory import Change, Execution
 from scalar.cli.main import app
 from scalar.envs.craftax import EnvConfig
@@ -25,16 +26,7 @@ TRUE_KB = str(Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.
 
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
-    ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
-    cfg = TrainRunConfig(
-        EnvConfig("classic"),
-        ppo,
-        ScalarConfig(max_skills=24, max_plan=4),
-        goal="place_table",
-        kb_path=TRUE_KB,
-        frames_per_skill=8 * 16 * 2,
-        analysis=AnalysisConfig(enabled=False),
-    )
+    cfg = place_table_run(2)
     run = RunDir.create(tmp_path_factory.mktemp("adapt") / "run", cfg.to_dict())
     train_scalar(cfg, run)
     run.release()  # hand the run over, as the CLI does when training ends

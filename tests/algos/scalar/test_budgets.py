@@ -3,35 +3,18 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
+from scalar_tasks import FRAMES_PER_UPDATE as PER_UPDATE
+from scalar_tasks import place_table_run
 
-from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
-from scalar.algos.scalar.learner import ScalarConfig
-from scalar.algos.scalar.review import AnalysisConfig
-from scalar.envs.craftax import EnvConfig
+from scalar.algos.scalar.curriculum import train_scalar
 from scalar.experiments.rundir import RunDir
-from scalar.rl.config import PPOConfig
-
-TRUE_KB = str(Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.json")
-PER_UPDATE = 8 * 16
 
 
 def _run(tmp_path, total: int | None):
-    ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
-    cfg = TrainRunConfig(
-        EnvConfig("classic"),
-        ppo,
-        ScalarConfig(max_skills=24, max_plan=4),
-        goal="place_table",
-        kb_path=TRUE_KB,
-        frames_per_skill=4 * PER_UPDATE,
-        total_frames=total,
-        graduate_at=1.0,  # nothing graduates early: every budget is spent
-        max_retrains=0,
-        analysis=AnalysisConfig(enabled=False),
-    )
+    # nothing graduates early and nothing retrains: every budget is spent once
+    cfg = place_table_run(4, total_frames=total, graduate_at=1.0, max_retrains=0)
     run = RunDir.create(tmp_path / f"run-{total}", cfg.to_dict())
     library = train_scalar(cfg, run)
     status = json.loads((run.path / "status.json").read_text())

@@ -6,6 +6,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import pytest
+from scalar_tasks import place_table_run
 
 from scalar.algos.ppo_trxl import TRXLConfig
 from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
@@ -124,17 +125,8 @@ class GrowPlan:
 def test_a_revision_past_the_compiled_shapes_is_refused_and_the_run_goes_on(tmp_path):
     """A plan that would outgrow max_plan (or the routing bound) cannot be trained by the
     compiled program: the revision is logged as refused, never a crash mid-run."""
-    ppo, _ = NETWORKS["fc"]
-    cfg = TrainRunConfig(
-        EnvConfig("classic"),
-        ppo,
-        ScalarConfig(max_skills=24, max_plan=2),
-        goal="place_table",
-        kb_path=TRUE_KB,
-        frames_per_skill=8 * 16 * 2,
-        graduate_at=1.0,
-        analysis=AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01),
-    )
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
+    cfg = place_table_run(2, max_plan=2, graduate_at=1.0, analysis=analysis)
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
     library = train_scalar(cfg, run, analyst=GrowPlan())
     assert [r.skill for r in library.records] == ["Collect Wood", "Place Table"]
@@ -163,17 +155,8 @@ def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_pat
     the curriculum builds on it, and evaluation says the plan rests on it."""
     from scalar.algos.scalar.evaluate import evaluate_scalar
 
-    ppo, _ = NETWORKS["fc"]
-    cfg = TrainRunConfig(
-        EnvConfig("classic"),
-        ppo,
-        ScalarConfig(max_skills=24, max_plan=4),
-        goal="place_table",
-        kb_path=TRUE_KB,
-        frames_per_skill=8 * 16 * 2,
-        graduate_at=1.0,
-        analysis=AnalysisConfig(record_steps=32, max_rounds=1, failure_below=0.0),
-    )
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=0.0)
+    cfg = place_table_run(2, graduate_at=1.0, analysis=analysis)
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
     analyst = KeepAll()
     library = train_scalar(cfg, run, analyst=analyst)
