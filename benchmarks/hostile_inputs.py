@@ -152,7 +152,7 @@ def cases(tmp: Path) -> list[tuple[str, str, list[str]]]:
         "   ",
         "fly_to_moon",
         "collect_wood:-3",
-        "\u202e\u0000",
+        "\u202e\u200b",
         "x" * 10_000,
     ]
     for i, goal in enumerate(goals):

@@ -46,6 +46,8 @@ def test_baseline_help_lists_the_registry():
     assert result.exit_code == 2 and "unknown algorithm 'ppo-xyz'" in result.output
     result = runner.invoke(app, ["baseline", "ppo-fc", "--set", "lr=fast"])
     assert result.exit_code == 2 and "lr must be a float" in result.output
+    result = runner.invoke(app, ["baseline", "ppo-fc", "--set", "lr=nan"])
+    assert result.exit_code == 2 and "lr must be a finite number" in result.output
     result = runner.invoke(app, ["baseline", "ppo-fc", "--set", "warp=9"])
     assert result.exit_code == 2 and "no field 'warp'" in result.output
 

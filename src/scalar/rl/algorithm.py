@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -130,8 +131,13 @@ def parse_setting(config_type: type, item: str) -> tuple[str, Any]:
         if kind is int:
             return key, int(raw)
         if kind is float:
-            return key, float(raw)
-    except ValueError:
+            value = float(raw)
+            if not math.isfinite(value):
+                raise ValueError(f"--set {item!r}: {key} must be a finite number")
+            return key, value
+    except ValueError as err:
+        if "finite" in str(err):
+            raise
         raise ValueError(f"--set {item!r}: {key} must be a {kind.__name__}") from None
     return key, raw
 
