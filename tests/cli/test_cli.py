@@ -145,6 +145,7 @@ def test_history_lists_each_corrected_count(tmp_path):
     run = tmp_path / "run"
     (run / "specs").mkdir(parents=True)
     (run / "config.json").write_text("{}")
+    (run / "status.json").write_text("{}")
     version = {
         "skill": "Place Table",
         "version": 1,
@@ -166,6 +167,40 @@ def test_history_lists_each_corrected_count(tmp_path):
     result = runner.invoke(app, ["history", str(run)])
     assert result.exit_code == 0, result.output
     assert "skipped 3 unreadable version(s)" in result.output and "Place Table" in result.output
+
+
+def test_broken_scalar_runs_and_caches_are_one_line(tmp_path, monkeypatch):
+    """Found by benchmarks/hostile_inputs.py: each was a traceback or a silent accept."""
+    scalar = json.dumps({"algo": "scalar", "env": {"name": "classic"}, "goal": "place_table"})
+    cases = {
+        "no_scalar_field": (scalar, '{"state": "finished"}', "missing field 'scalar'"),
+        "unfinished": (scalar, '{"state": "running"}', "is not a finished run"),
+        "config_list": ("[]", "{}", "a JSON list, not an object"),
+    }
+    for name, (config, status, words) in cases.items():
+        run = tmp_path / name
+        (run / "library").mkdir(parents=True)
+        (run / "config.json").write_text(config)
+        (run / "status.json").write_text(status)
+        (run / "library" / "meta.json").write_text("{}")
+        commands = [["eval", str(run)], ["history", str(run)]]
+        if name != "unfinished":
+            commands.append(["analyze", str(run)])
+        for command in commands:
+            if command[0] == "history" and name != "config_list":
+                continue  # history reads only the specs of a readable run
+            result = runner.invoke(app, command)
+            lines = [x for x in result.output.splitlines() if x.strip()]
+            assert result.exit_code == 2 and len(lines) == 1, (name, command, result.output)
+            assert words in result.output, (name, command, result.output)
+    cache = tmp_path / "cache.sqlite"
+    cache.write_bytes(b"not a database" * 100)
+    monkeypatch.setenv("OPENAI_API_KEY", "sk-test")
+    args = ["kb", "propose", "--llm", "openai:gpt-4o-mini", "--llm-offline"]
+    result = runner.invoke(
+        app, [*args, "--llm-cache", str(cache), "--out", str(tmp_path / "k.json")]
+    )
+    assert result.exit_code == 2 and "unusable" in result.output, result.output
 
 
 def test_resume_refuses_a_run_another_process_owns(tmp_path):

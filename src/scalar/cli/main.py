@@ -426,9 +426,12 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
     from rich.table import Table
 
     from scalar.algos.scalar.spec_history import count_changes
+    from scalar.experiments.rundir import RunDir, RunDirError
 
-    if not (run_dir / "config.json").is_file():
-        fail(f"{run_dir} is not a run directory (no config.json)")
+    try:
+        RunDir.open(run_dir)  # a run directory whose config and status are readable
+    except RunDirError as err:
+        fail(str(err))
     skipped: list[str] = []
     rows = count_changes(run_dir, skipped)
     if skipped:

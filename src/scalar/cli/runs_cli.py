@@ -328,12 +328,15 @@ def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:
     from scalar.algos.scalar.evaluate import evaluate_scalar
     from scalar.algos.scalar.library import load_library
     from scalar.cli.progress import EvalProgress, print_scalar_eval
-    from scalar.experiments.rundir import RunDirError, write_json_atomic
+    from scalar.experiments.rundir import write_json_atomic
     from scalar.rl.checkpoint import CheckpointError
 
     if run.status.get("state") != "finished":
-        raise RunDirError(f"{run.path} is not a finished run (status: {run.status.get('state')})")
-    cfg = TrainRunConfig.from_dict(run.config)
+        fail(f"{run.path} is not a finished run (status: {run.status.get('state')})")
+    try:
+        cfg = TrainRunConfig.from_dict(run.config)
+    except ValueError as err:
+        fail(f"{run.path}: {err}")
     try:
         library = load_library(run.path / "library")
     except CheckpointError as err:

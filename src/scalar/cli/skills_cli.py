@@ -230,8 +230,8 @@ def _llm_proposal(
         _fail(f"{tutorial}: cannot read the tutorial ({error})")
     try:
         client = make_client(**client_options)
-    except ValueError as error:
-        _fail(str(error))
+    except (ValueError, LLMError) as error:  # a bad spec, an unusable cache
+        _fail(str(error).splitlines()[0])
     try:
         result = propose_kb(
             client,

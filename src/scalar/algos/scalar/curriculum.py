@@ -77,6 +77,16 @@ class TrainRunConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainRunConfig:
+        """Rebuild from config.json; ValueError names what is missing or wrong."""
+        try:
+            return cls._from_dict(d)
+        except KeyError as err:
+            raise ValueError(f"config.json: missing field {err}") from None
+        except (TypeError, AttributeError) as err:
+            raise ValueError(f"config.json: {err}") from None
+
+    @classmethod
+    def _from_dict(cls, d: dict) -> TrainRunConfig:
         scalar = ScalarConfig(**d["scalar"])
         ppo_type = TRXLConfig if scalar.backbone == "trxl" else PPOConfig
         return cls(
