@@ -85,9 +85,10 @@ def test_recipes_are_recorded_and_honoured_by_baseline_and_eval(tmp_path):
     evaluate = ["eval", str(out), "--episodes", "2", "--max-steps", "20"]
     assert runner.invoke(app, evaluate).exit_code == 0
     assert json.loads((out / "eval.json").read_text())["recipes"]["name"] == "table_3_wood"
-    result = runner.invoke(app, [*evaluate, "--recipes", "none"])
+    result = runner.invoke(app, [*evaluate, "--recipes", "none"])  # the game's own recipes
     assert result.exit_code == 0, result.output
-    assert json.loads((out / "eval.json").read_text())["recipes"] is None
+    assert json.loads((out / "eval-game.json").read_text())["recipes"] is None
+    assert json.loads((out / "eval.json").read_text())["recipes"]["name"] == "table_3_wood"
 
 
 def test_eval_random_policy_prints_json():
