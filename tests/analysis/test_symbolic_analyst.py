@@ -90,6 +90,49 @@ def test_items_collected_mid_skill_count_as_used():
     )
 
 
+def test_a_table_placed_while_collecting_stone_is_not_a_cost_of_stone():
+    """The probe run's oscillation: successes that placed a table on the way made
+    Collect Stone 'consume' wood. The decrease coincides with Place Table's gain."""
+    spec = KB.skill("Collect Stone")
+    table = Change(3, "PLACE_TABLE", {"wood": -2, "achievement:PLACE_TABLE": 1})
+    mine = Change(6, "DO", {"stone": 1, "achievement:COLLECT_STONE": 1})
+    runs = [
+        execution("Collect Stone", [table, mine], {"wood": 2, "wood_pickaxe": 1}),
+        execution("Collect Stone", [table, mine], {"wood": 2, "wood_pickaxe": 1}),
+    ]
+    revision = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Collect Stone", runs))
+    assert revision is None  # nothing of its own was used up
+    # a second table (no achievement any more) is attributed by its action alone
+    again = Change(3, "PLACE_TABLE", {"wood": -2})
+    runs = [execution("Collect Stone", [again, mine], {"wood": 2, "wood_pickaxe": 1})] * 2
+    assert SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Collect Stone", runs)) is None
+
+
+def test_a_pickaxe_that_places_its_own_table_consumes_only_its_own_wood():
+    """Make Wood Pickaxe's successes re-placed a table first (ephemeral substitution):
+    2 wood went to the table, 1 to the pickaxe; the pickaxe's count is 1, not 3."""
+    spec = KB.skill("Make Wood Pickaxe")  # bundled: 3 wood
+    changes = [
+        Change(1, "PLACE_TABLE", {"wood": -2}),
+        Change(4, "MAKE_WOOD_PICKAXE", {"wood": -1, "wood_pickaxe": 1}),
+    ]
+    runs = [execution("Make Wood Pickaxe", changes, {"wood": 3})] * 3
+    revision = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Make Wood Pickaxe", runs))
+    assert str(revision.spec.consumption["wood"]) == "lambda n: 1"
+    assert revision.details["consumed_per_success"]["wood"] == [1.0, 1.0, 1.0]
+    assert revision.details["attributed_to_other_skills"] == {"Place Table": {"wood": 2.0}}
+
+
+def test_a_decrease_no_skill_explains_stays_the_skills_own():
+    """Attribution hides nothing the KB cannot account for."""
+    spec = KB.skill("Collect Stone")
+    odd = Change(2, "NOOP", {"wood": -1})
+    mine = Change(6, "DO", {"stone": 1})
+    runs = [execution("Collect Stone", [odd, mine], {"wood": 1, "wood_pickaxe": 1})] * 2
+    revision = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Collect Stone", runs))
+    assert str(revision.spec.consumption["wood"]) == "lambda n: 1"
+
+
 def test_correct_spec_is_kept():
     spec = KB.skill("Place Table").model_copy(
         update={
@@ -185,3 +228,40 @@ def test_render_has_the_paper_sections():
     assert "ACTION SUMMARY:" in text and "TIMESTEPS WITH CHANGES:" in text
     assert "t=3 action=PLACE_TABLE: wood -2, achievement:PLACE_TABLE +1" in text
     assert Execution.from_dict(place_table().to_dict()) == place_table()
+
+
+def died_of(need: str, skill: str = "Eat Plant", count: int = 4):
+    change = Change(300, "NOOP", {f"intrinsic:{need}": -1, "intrinsic:health": -9})
+    start = {f"intrinsic:{need}": 1, "intrinsic:health": 9, "achievement:PLACE_PLANT": 1}
+    return [execution(skill, [change], start, outcome="death", cause=need)] * count
+
+
+@pytest.mark.parametrize(
+    "need,prerequisite", [("food", "achievement:EAT_COW"), ("drink", "achievement:COLLECT_DRINK")]
+)
+def test_death_by_a_need_adds_the_skill_that_restores_it(need, prerequisite):
+    """Item 5, Eat Plant's case: ~600 steps of waiting, and the agent starves or dries out."""
+    spec = KB.skill("Eat Plant")
+    revision = SymbolicAnalyst(REGISTRY).review(
+        spec, KB, evidence("Eat Plant", died_of(need), "failure")
+    )
+    assert revision is not None and revision.details["cause"] == f"death ({need})"
+    assert revision.spec.requirements[prerequisite] == parse_count_expr("lambda n: 1")
+    assert spec.requirements.items() <= revision.spec.requirements.items()
+    # the plan runs the restorer right before the skill, after the plant is placed
+    from scalar.algos.scalar.review import replace_skill
+    from scalar.planner import plan
+
+    steps = [s.skill for s in plan(replace_skill(KB, revision.spec), "eat_plant").steps]
+    restorer = next(s.skill_name for s in KB.skills if prerequisite in s.gain)
+    assert steps[-2:] == [restorer, "Eat Plant"] and steps.index("Place Plant") < len(steps) - 2
+
+
+def test_no_restorer_means_no_revision():
+    """Nothing in the bundled KB gains energy, and a restorer may not itself need a chain
+    (Eat Cow starving gets no Eat Plant prerequisite)."""
+    assert not [s for s in KB.skills if "intrinsic:energy" in s.gain]
+    ev = evidence("Eat Plant", died_of("energy"), "failure")
+    assert SymbolicAnalyst(REGISTRY).review(KB.skill("Eat Plant"), KB, ev) is None
+    ev = evidence("Eat Cow", died_of("food", "Eat Cow"), "failure")
+    assert SymbolicAnalyst(REGISTRY).review(KB.skill("Eat Cow"), KB, ev) is None

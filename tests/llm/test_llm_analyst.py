@@ -161,6 +161,30 @@ def test_failure_analysis_adds_known_prerequisites_only(kb) -> None:
     assert revision.reasons[0].startswith("failure analysis: The zombie")
     notes = revision.details["notes"]
     assert any("refused requirement 'intrinsic:health'" in note for note in notes)
-    assert revision.details["template"] == "analysis_failure.v1"
+    assert revision.details["template"] == "analysis_failure.v2"
     prompt = provider.requests[0].messages[0].content
     assert "success rate 0.0%" in prompt and "stone_sword" in prompt
+    assert "Dominant failure: death (health) in 100% of 1 failed executions." in prompt
+
+
+def test_failure_prompt_names_the_skills_that_restore_a_need(kb) -> None:
+    """Item 5: the LLM analyst gets the same survival evidence as the symbolic one."""
+    starved = Execution(
+        skill="Eat Plant",
+        n=1,
+        outcome="death",
+        z_start={"achievement:PLACE_PLANT": 1},
+        z_end={"intrinsic:food": 0, "intrinsic:health": 0},
+        changes=(Change(300, "NOOP", {"intrinsic:food": -1}),),
+        action_counts={"NOOP": 300},
+        length=301,
+        death_cause="food",
+    )
+    analyst, provider = analyst_for(answer("Eat Plant", failure_analysis="It starved."))
+    evidence = Evidence(kind="failure", skill="Eat Plant", n=1, executions=(starved,) * 2)
+    analyst.review(kb.skill("Eat Plant"), kb, evidence)
+    prompt = provider.requests[0].messages[0].content
+    assert "Dominant failure: death (food) in 100% of 2 failed executions." in prompt
+    restorers = [s.skill_name for s in kb.skills if "intrinsic:food" in s.gain]
+    assert restorers, "the test KB has a skill that restores food"
+    assert "Skills that restore food:" in prompt

@@ -21,6 +21,7 @@ from scalar.planner import (
 )
 from scalar.planner.plan import PlanStep
 from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb
+from scalar.skills.expressions import parse_count_expr
 from scalar.symbolic.registry import get_registry
 
 KB_DIR = Path(__file__).resolve().parents[1] / "data" / "kb"
@@ -341,3 +342,76 @@ def test_planner_and_cli_never_import_jax() -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize(
+    "goal,folded,merged,explicit",
+    [
+        # each crafting skill places its own table (2 wood in the game) and furnace (1 stone)
+        ("make_wood_pickaxe", [(), (("Place Table", 1),)], {"wood": 3}, {"wood": 3}),
+        (
+            "make_stone_pickaxe",
+            [(), (("Place Table", 1),), (), (("Place Table", 1),)],
+            {"wood": 6, "stone": 1},
+            {"wood": 4, "stone": 1},
+        ),
+        (
+            "make_iron_pickaxe",
+            [(), (("Place Table", 1),), (), (), (("Place Table", 1),), (), None],
+            {"wood": 9, "stone": 3, "coal": 1, "iron": 1},
+            {"wood": 5, "stone": 3, "coal": 1, "iron": 1},
+        ),
+    ],
+)
+def test_substituted_totals_on_the_true_classic_recipes(goal, folded, merged, explicit) -> None:
+    """Ephemeral substitution in training (issue 13, item 1): the plan a run trains
+    carries the wood and stone of every table and furnace its skills place themselves."""
+    kb = true_classic()
+    result = plan(kb, goal, merge_ephemeral=True)
+    assert not {"Place Table", "Place Furnace"} & set(shape(result))
+    for step, expected in zip(result.steps, folded, strict=True):
+        if expected is not None:
+            assert step.absorbed == expected, step
+    assert result.gathered == merged and result.consumed == merged
+    assert plan(kb, goal).gathered == explicit
+    last = result.steps[-1]
+    if goal == "make_iron_pickaxe":
+        assert {name for name, _ in last.absorbed} == {"Place Table", "Place Furnace"}
+        # the frontier holds what the pickaxe, its table and its furnace use up
+        assert last.requirements["wood"] == 3 and last.requirements["stone"] == 2
+    # nothing a folded skill places carries over to later steps
+    assert all(state.get("achievement:PLACE_TABLE", 0) == 0 for state in result.states)
+
+
+def test_substituted_totals_on_the_true_craftax_recipes() -> None:
+    kb = true_craftax()
+    merged = plan(kb, SkillGoal("Make Stone Pickaxe"), merge_ephemeral=True)
+    assert "Place Table" not in shape(merged)
+    explicit = plan(kb, SkillGoal("Make Stone Pickaxe"))
+    # the second table costs what the first did
+    table = kb.skill("Place Table").consumption["wood"].ceil(1)
+    assert merged.gathered["wood"] == explicit.gathered["wood"] + table
+
+
+def test_substitution_splits_collection_at_the_cap_when_a_table_costs_more() -> None:
+    """table_3_wood's count in the KB: the iron pickaxe's plan needs 12 wood, above the
+    cap of 9, so collection is split and every state stays within the cap."""
+    kb = true_classic()
+    table = kb.skill("Place Table")
+    three = parse_count_expr("lambda n: 3")
+    kb = kb.model_copy(
+        update={
+            "skills": tuple(
+                s.model_copy(
+                    update={"requirements": {"wood": three}, "consumption": {"wood": three}}
+                )
+                if s.skill_name == table.skill_name
+                else s
+                for s in kb.skills
+            )
+        }
+    )
+    result = plan(kb, "make_iron_pickaxe", merge_ephemeral=True)
+    assert result.gathered["wood"] == 12
+    assert [s.skill for s in result.steps].count("Collect Wood") >= 2
+    assert all(state.get("wood", 0) <= 9 for state in result.states)

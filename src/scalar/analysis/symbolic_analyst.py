@@ -2,7 +2,9 @@
 
 Success evidence: what each successful execution used up is the sum of every
 decrease of an item during it, so an item collected mid-skill and spent counts too
-(the paper's point against reading only endpoints). The smallest amount any success
+(the paper's point against reading only endpoints). A decrease that another skill's
+work explains (a table placed on the way) is that skill's, not this one's
+(:mod:`scalar.analysis.attribution`). The smallest amount any success
 used is what the skill needs: consumption is set to it and a consumable requirement
 to at least it, in the shape (per-n or fixed) of the old expression. Durable
 requirements stay unless a success proves them unneeded (:func:`apply_rules`).
@@ -17,6 +19,7 @@ from __future__ import annotations
 from collections import Counter
 from statistics import median
 
+from scalar.analysis.attribution import Attribution
 from scalar.analysis.revision import (
     Evidence,
     Revision,
@@ -61,7 +64,9 @@ class SymbolicAnalyst:
             if not is_durable(self.registry, f.name)
         }
         watched = (consumables - set(spec.gain)) | (set(spec.consumption) & consumables)
-        used = {key: min(e.consumed({key}).get(key, 0.0) for e in wins) for key in watched}
+        attribution = Attribution(kb, spec)
+        own = [attribution.consumed(e, watched) for e in wins]
+        used = {key: min(c.get(key, 0.0) for c in own) for key in watched}
         consumption = {
             key: expression_like(spec.consumption.get(key) or spec.requirements.get(key), v, n)
             for key, v in used.items()
@@ -75,13 +80,12 @@ class SymbolicAnalyst:
         if revised == spec:
             return None
         reasons = _count_changes(spec, revised) + notes
-        observed = {k: [e.consumed({k}).get(k, 0.0) for e in wins] for k in sorted(used)}
-        return Revision(
-            revised,
-            self.name,
-            tuple(reasons),
-            {"successes": len(wins), "consumed_per_success": observed},
-        )
+        observed = {k: [c.get(k, 0.0) for c in own] for k in sorted(used)}
+        details = {"successes": len(wins), "consumed_per_success": observed}
+        incidental = _incidental(attribution, wins, watched)
+        if incidental:
+            details["attributed_to_other_skills"] = incidental
+        return Revision(revised, self.name, tuple(reasons), details)
 
     # -- failure -----------------------------------------------------------------------
     def failure(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence) -> Revision | None:
@@ -113,9 +117,19 @@ class SymbolicAnalyst:
         return None
 
     def remedies(self, cause: str, spec: SkillSpec, kb: KnowledgeBase) -> list[str]:
-        """Prerequisites from the KB's gains that answer ``cause`` (the weakest tier first)."""
+        """Prerequisites from the KB's gains that answer ``cause`` (the weakest tier first).
+
+        Death by hunger, thirst or tiredness: the first skill of the KB that restores
+        that need (Eat Cow for food), by its achievement; the planner runs it right
+        before the skill (:func:`scalar.planner.frontload.restore_late`), as Eat Plant's
+        ~600-step wait needs. Death by damage: a sword. Never near the block: a pickaxe.
+        """
         if cause == "timeout":
             return []
+        need = SURVIVAL_CAUSES.get(cause)
+        if need is not None:
+            have = set(spec.requirements)
+            return [key for _, key in restorers(kb, need, spec.skill_name) if key not in have][:1]
         kind = "sword" if cause.startswith("death") else "pickaxe"
         have = set(spec.requirements) | set(spec.gain)
         tools = [
@@ -124,6 +138,41 @@ class SymbolicAnalyst:
             if key.endswith(f"_{kind}") and is_durable(self.registry, key)
         ]
         return [key for key in tools if key not in have][:1]
+
+
+SURVIVAL_CAUSES = {f"death ({need})": need for need in ("food", "drink", "energy")}
+"""Failure causes a restoring skill answers, and the intrinsic it restores."""
+
+
+def restorers(kb: KnowledgeBase, need: str, exclude: str | None = None) -> list[tuple[str, str]]:
+    """(skill, its achievement key) of every KB skill that restores ``intrinsic:<need>``
+    and needs nothing first, in KB order: what a prerequisite against dying of that
+    need can name (Eat Cow, not Eat Plant, which would make it a chain of its own)."""
+    out = []
+    for skill in kb.skills:
+        if skill.skill_name == exclude or f"intrinsic:{need}" not in skill.gain:
+            continue
+        if skill.requirements:
+            continue
+        marks = [k for k in skill.gain if k.startswith("achievement:")]
+        if marks:
+            out.append((skill.skill_name, marks[0]))
+    return out
+
+
+def failure_summary(fails: list[Execution], block: str | None, kb: KnowledgeBase, skill: str):
+    """One paragraph of failure evidence, the same for the LLM as for the symbolic
+    analyst: the dominant cause and share, and the skills that restore a need."""
+    if not fails:
+        return "No failed execution was recorded: the skill was never reached in time."
+    cause, share = dominant_cause(fails, block)
+    text = f"Dominant failure: {cause} in {share:.0%} of {len(fails)} failed executions."
+    need = SURVIVAL_CAUSES.get(cause)
+    if need is not None:
+        found = restorers(kb, need, skill)
+        names = ", ".join(f"{name} ({key})" for name, key in found) or "none in the KB"
+        text += f" Skills that restore {need}: {names}."
+    return text
 
 
 def dominant_cause(fails: list[Execution], block: str | None) -> tuple[str, float]:
@@ -138,6 +187,17 @@ def dominant_cause(fails: list[Execution], block: str | None) -> tuple[str, floa
             causes["timeout"] += 1
     cause, count = causes.most_common(1)[0]
     return cause, count / len(fails)
+
+
+def _incidental(attribution: Attribution, wins, watched) -> dict[str, dict[str, float]]:
+    """Per other skill, the largest amount of each item it took in any one success."""
+    out: dict[str, dict[str, float]] = {}
+    for e in wins:
+        for who, amounts in attribution.incidental(e, watched).items():
+            mine = out.setdefault(who, {})
+            for key, v in amounts.items():
+                mine[key] = max(mine.get(key, 0.0), v)
+    return out
 
 
 def _in_kb_order(kb: KnowledgeBase) -> list[str]:

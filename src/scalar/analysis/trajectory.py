@@ -11,6 +11,7 @@ analysis prompts. Host code: built from the arrays of :mod:`scalar.algos.scalar.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
@@ -98,8 +99,16 @@ def _nonzero(z: dict[str, float]) -> str:
     return ", ".join(items + intrinsics) or "(nothing)"
 
 
-def render(execution: Execution, max_changes: int = 60) -> str:
-    """The paper's trajectory text: ACTION SUMMARY, then TIMESTEPS WITH CHANGES."""
+Owner = Callable[[Change], "str | None"]
+"""Names the other skill a change belongs to (:class:`scalar.analysis.attribution.Attribution`)."""
+
+
+def render(execution: Execution, max_changes: int = 60, owner: Owner | None = None) -> str:
+    """The paper's trajectory text: ACTION SUMMARY, then TIMESTEPS WITH CHANGES.
+
+    With ``owner``, a change that is another skill's work says whose it is, so an LLM
+    analyst reads the same attribution as the symbolic one.
+    """
     e = execution
     lines = [
         f"SKILL: {e.skill} (n={e.n})",
@@ -117,7 +126,9 @@ def render(execution: Execution, max_changes: int = 60) -> str:
     shown = e.changes[:max_changes]
     for change in shown:
         deltas = ", ".join(f"{k} {'+' if d > 0 else ''}{_fmt(d)}" for k, d in change.deltas.items())
-        lines.append(f"  t={change.t} action={change.action}: {deltas}")
+        who = owner(change) if owner else None
+        note = f"  [{who}'s work, not this skill's]" if who else ""
+        lines.append(f"  t={change.t} action={change.action}: {deltas}{note}")
     if len(e.changes) > len(shown):
         lines.append(f"  ... {len(e.changes) - len(shown)} more changes not shown")
     if not e.changes:
@@ -129,7 +140,8 @@ def render(execution: Execution, max_changes: int = 60) -> str:
     return "\n".join(lines)
 
 
-def render_many(executions: list[Execution], limit: int = 10) -> str:
+def render_many(executions: list[Execution], limit: int = 10, owner: Owner | None = None) -> str:
     """Several executions, numbered, for one prompt."""
-    parts = [f"--- Execution {i + 1} ---\n{render(e)}" for i, e in enumerate(executions[:limit])]
+    shown = executions[:limit]
+    parts = [f"--- Execution {i + 1} ---\n{render(e, owner=owner)}" for i, e in enumerate(shown)]
     return "\n\n".join(parts)

@@ -47,6 +47,7 @@ def _scalar_config(
     eval_episodes=256,
     max_skills=32,
     total_frames=None,
+    ephemeral_substitution=True,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -119,6 +120,7 @@ def _scalar_config(
             llm=llm,
             eval_every=max(1, frames_per_skill // 8) if eval_every is None else eval_every,
             eval_episodes=eval_episodes,
+            ephemeral_substitution=ephemeral_substitution,
         )
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:
@@ -132,7 +134,7 @@ def _scalar_config(
         from scalar.symbolic.registry import get_registry
 
         parse_goal(goal, knowledge, get_registry(env))
-        make_plan(knowledge, goal)
+        make_plan(knowledge, goal, merge_ephemeral=ephemeral_substitution)
     except KBError as err:
         fail(f"--kb {kb}: {str(err).splitlines()[0]}")
     except (ValueError, PlanningError) as err:
@@ -275,6 +277,12 @@ def train_cmd(
         help="The whole run's budget (paper: 1e9): prerequisites take up to --frames-per-skill "
         "each, the goal what remains.",
     ),
+    ephemeral_substitution: bool = typer.Option(
+        True,
+        "--ephemeral-substitution/--no-ephemeral-substitution",
+        help="Appendix D.2: a skill that needs a table carries the wood and places its own "
+        "(off: Place Table is a step of its own, the ablation).",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -307,6 +315,7 @@ def train_cmd(
         eval_episodes,
         max_skills,
         total_frames,
+        ephemeral_substitution,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

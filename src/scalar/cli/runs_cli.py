@@ -352,6 +352,7 @@ def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:
             seed,
             max_steps,
             progress=bar.update,
+            merge_ephemeral=cfg.ephemeral_substitution,
         )
     print_scalar_eval(result)
     target = Path(out) if out else run.path / eval_file(changed)

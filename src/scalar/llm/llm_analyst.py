@@ -15,7 +15,9 @@ import json
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+from scalar.analysis.attribution import Attribution
 from scalar.analysis.revision import Evidence, Revision, apply_rules, provided_gains
+from scalar.analysis.symbolic_analyst import SymbolicAnalyst, failure_summary
 from scalar.analysis.trajectory import render_many
 from scalar.llm import context
 from scalar.llm.answers import FailureAnswer, SuccessAnswer
@@ -89,7 +91,11 @@ class LLMAnalyst:
         values: dict[str, object] = {
             "skill": json.dumps(context.skill_summary(spec), indent=2),
             "other_skills": context.skills_json(others),
-            "trajectories": render_many(list(evidence.executions), limit=self.max_executions)
+            "trajectories": render_many(
+                list(evidence.executions),
+                limit=self.max_executions,
+                owner=Attribution(kb, spec).owner,
+            )
             or "(no executions were recorded)",
         }
         if evidence.kind == "success":
@@ -97,6 +103,9 @@ class LLMAnalyst:
         else:
             values["success_rate"] = f"{evidence.success_rate:.1%}"
             values["known_gains"] = ", ".join(sorted(provided_gains(kb)))
+            fails = [e for e in evidence.executions if not e.success]
+            block = SymbolicAnalyst(self.registry).target_block(spec)
+            values["failure_summary"] = failure_summary(fails, block, kb, spec.skill_name)
         return values
 
     def _ask(

@@ -126,3 +126,28 @@ def front_load(
             break
         current = better
     return current
+
+
+def restore_late(
+    ops: Sequence[Operator], initial: Mapping[str, int], cap: Callable, is_intrinsic: Callable
+) -> list[Operator]:
+    """Move each step that restores an intrinsic (Eat Cow: food) to just before the
+    first later step that requires one of its gains.
+
+    Food, drink and energy run down as steps go by, which the symbolic state does not
+    model; a restorer run right before its user hands that step a full stomach (the
+    survival prerequisites failure analysis adds, as for Eat Plant). Each move is
+    re-run forward and kept only if the plan stays valid.
+    """
+    current = list(ops)
+    for op in [o for o in current if any(is_intrinsic(k) for k in o.gain)]:
+        i = current.index(op)
+        users = [
+            j for j in range(i + 1, len(current)) if set(op.gain) & set(current[j].requirements)
+        ]
+        if not users or users[0] == i + 1:
+            continue
+        candidate = current[:i] + current[i + 1 : users[0]] + [op] + current[users[0] :]
+        if run_forward(candidate, initial, cap) is not None:
+            current = candidate
+    return current

@@ -23,7 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from scalar.planner.errors import CycleError, InfeasibleGoalError, PlanningError
-from scalar.planner.frontload import front_load, prune_redundant
+from scalar.planner.frontload import front_load, prune_redundant, restore_late
 from scalar.planner.goals import FactGoal, Goal, SkillGoal
 from scalar.planner.operators import Operator, cap_of, choose_n, compose, operator
 from scalar.planner.reach import Reachability, explain
@@ -168,4 +168,11 @@ def search(reach: Reachability, goal: Goal, merge_ephemeral: bool) -> list[Opera
             raise infeasible(reach, goal.factor, goal.amount)
         run.close({goal.factor: goal.amount})
     steps = prune_redundant(run.steps[::-1], reach.initial, run.cap, isinstance(goal, SkillGoal))
-    return front_load(steps, reach.skills, reach.initial, run.cap)
+    steps = front_load(steps, reach.skills, reach.initial, run.cap)
+    registry = reach.registry
+    return restore_late(
+        steps,
+        reach.initial,
+        run.cap,
+        lambda key: key in registry and registry[key].kind == "intrinsic",
+    )

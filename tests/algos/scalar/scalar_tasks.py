@@ -35,7 +35,7 @@ def place_table_run(updates_per_skill: int, max_plan: int = 4, **fields):
         EnvConfig("classic"),
         fields.pop("ppo", None) or PPOConfig(**TINY_PPO),
         ScalarConfig(max_skills=24, max_plan=max_plan),
-        goal="place_table",
+        goal=fields.pop("goal", "place_table"),
         kb_path=str(TRUE_KB),
         frames_per_skill=FRAMES_PER_UPDATE * updates_per_skill,
         **{"analysis": AnalysisConfig(enabled=False), **fields},

@@ -52,7 +52,7 @@ def test_a_changed_recipe_is_adopted_without_retraining(finished_run, monkeypatc
     run = RunDir.open(finished_run.path)
     params_before = load_library(run.path / "library").params
 
-    def recorded(self, state, steps, success):
+    def recorded(self, state, steps, success, salt=0):
         assert [s.skill for s in steps] == ["Collect Wood", "Place Table"]
         return {0: [], 1: [table_used(3.0)] * 3}
 
@@ -79,7 +79,7 @@ def test_analyze_records_in_the_changed_game_that_recipes_name(finished_run, mon
     run = RunDir.open(finished_run.path)
     seen = []
 
-    def recorded(self, state, steps, success):
+    def recorded(self, state, steps, success, salt=0):
         seen.append(self.learner.chain.vec.env.config.recipes)
         return {0: [], 1: []}
 

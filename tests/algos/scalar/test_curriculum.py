@@ -100,6 +100,9 @@ def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path, network):
     assert version["evidence"]["kind"] == analyst.reviews[0][1]
     assert version["analyst"] == "scripted" and "evidence_text" in version
     saved = json.loads((run.path / "library" / "meta.json").read_text())
+    # restarts are saved with the library, so the bound holds across a resume
+    assert saved["restarts"] == {"Collect Wood": 1, "Place Table": 1}
+    assert load_library(run.path / "library").restarts == saved["restarts"]
     wood = next(s for s in saved["kb"]["skills"] if s["skill_name"] == "Collect Wood")
     assert wood["description"].endswith("(refined)")
     assert run.status["state"] == "finished" and run.status["compilations"] == 1

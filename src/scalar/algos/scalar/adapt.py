@@ -52,7 +52,10 @@ def analyze_run(
     scalar = replace(cfg.scalar, max_active=library.moe.max_active)  # routing as trained
     learner = make_learner(env, cfg.ppo, scalar, cfg.frames_per_skill, reset_prob=0.0)
     steps = []
-    for step in make_plan(kb, cfg.goal).steps:  # the trained prefix of the goal plan
+    merge = cfg.ephemeral_substitution
+    for step in make_plan(
+        kb, cfg.goal, merge_ephemeral=merge
+    ).steps:  # the trained prefix of the goal plan
         if step.skill not in library.trained:
             break
         steps.append(step)
@@ -64,7 +67,9 @@ def analyze_run(
     state = learner.init(jax.random.PRNGKey(seed), table, plan, reset_prob=0.0)
     state = state.replace(params=library.params)
     settings = replace(cfg.analysis, max_rounds=rounds)
-    analysis = TrajectoryAnalysis(learner, analyst, env.registry, settings, run, cfg.goal)
+    analysis = TrajectoryAnalysis(
+        learner, analyst, env.registry, settings, run, cfg.goal, merge_ephemeral=merge
+    )
     revisions = analysis.review_trained(state, kb, steps)
     for revision in revisions:
         kb = replace_skill(kb, revision.spec)

@@ -67,6 +67,11 @@ class TrainRunConfig:
     """Frames (over all skills) between evaluations of the goal plan on fresh worlds
     with no restores (RUN_DIR/evals.jsonl, the curves); 0: none."""
     eval_episodes: int = 256
+    ephemeral_substitution: bool = True
+    """Appendix D.2: a skill that needs an ephemeral gain (a table next to the agent)
+    takes the placing skill's requirements and consumption instead, and places it
+    itself; plans, Frontier Checkpointing and analysis follow. False: placements are
+    steps of their own (the ablation, and runs made before this existed)."""
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -114,6 +119,8 @@ class TrainRunConfig:
                 )
                 if k in d
             },
+            # a config written before substitution existed trained without it
+            ephemeral_substitution=bool(d.get("ephemeral_substitution", False)),
         )
 
 
@@ -143,10 +150,20 @@ class SkillProgress:
     window: int = 8
     successes: list[float] = field(default_factory=list)
     attempts: list[float] = field(default_factory=list)
+    frames: list[float] = field(default_factory=list)
+    episodes: list[float] = field(default_factory=list)
 
     def add(self, metrics: dict) -> None:
         self.successes = (self.successes + [float(metrics["target_successes"])])[-self.window :]
         self.attempts = (self.attempts + [float(metrics["target_attempts"])])[-self.window :]
+        self.frames = (self.frames + [float(metrics["frames"])])[-self.window :]
+        self.episodes = (self.episodes + [float(metrics["episodes"])])[-self.window :]
+
+    @property
+    def episode_length(self) -> float | None:
+        """Mean env steps per chain episode over the window (None before any ended)."""
+        ended = sum(self.episodes)
+        return sum(self.frames) / ended if ended else None
 
     @property
     def count(self) -> float:
@@ -157,7 +174,9 @@ class SkillProgress:
         return sum(self.successes) / self.count if self.count else 0.0
 
 
-def routing_bound(scalar: ScalarConfig, kb: KnowledgeBase, goal: str) -> ScalarConfig:
+def routing_bound(
+    scalar: ScalarConfig, kb: KnowledgeBase, goal: str, merge: bool = False
+) -> ScalarConfig:
     """ScalarConfig with max_active = distinct skills of the goal plan (+2 for refinements).
 
     Every curriculum plan is a prefix of the goal plan, so this bounds the experts in
@@ -165,13 +184,14 @@ def routing_bound(scalar: ScalarConfig, kb: KnowledgeBase, goal: str) -> ScalarC
     """
     if scalar.max_active is not None:
         return scalar
-    distinct = len({s.skill for s in make_plan(kb, goal).steps})
+    distinct = len({s.skill for s in make_plan(kb, goal, merge_ephemeral=merge).steps})
     return replace(scalar, max_active=min(scalar.max_plan, distinct + 2))
 
 
-def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int):
-    """(target step index, plan steps) for the first untrained skill toward ``goal``."""
-    full = make_plan(kb, goal)
+def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int, merge: bool = False):
+    """(target step index, plan steps) for the first untrained skill toward ``goal``
+    (``merge``: with ephemeral substitution, whose folded skills need no training)."""
+    full = make_plan(kb, goal, merge_ephemeral=merge)
     for i, step in enumerate(full.steps):
         if step.skill not in trained:
             prefix = full.steps[: i + 1]
@@ -211,12 +231,17 @@ def train_scalar(
     """Run (or resume) the curriculum in ``run``; returns the final library."""
     env = CraftaxEnv(cfg.env)
     registry = env.registry
+    merge = cfg.ephemeral_substitution
     analyst = analyst or build_analyst(cfg.llm, cfg.analysis.enabled, registry, run.path)
     lib_path = run.path / "library"
     library = load_library(lib_path) if lib_path.exists() else None
     kb = parse_kb(library.kb) if library else load_run_kb(cfg)
     learner = make_learner(
-        env, cfg.ppo, routing_bound(cfg.scalar, kb, cfg.goal), cfg.frames_per_skill, cfg.reset_prob
+        env,
+        cfg.ppo,
+        routing_bound(cfg.scalar, kb, cfg.goal, merge),
+        cfg.frames_per_skill,
+        cfg.reset_prob,
     )
     if library is None:
         library = Library(
@@ -224,7 +249,9 @@ def train_scalar(
         )
     elif library.backbone != backbone_of(learner):
         raise ValueError(f"{lib_path}: its network is not the one this run's config describes")
-    analysis = TrajectoryAnalysis(learner, analyst, registry, cfg.analysis, run, cfg.goal)
+    analysis = TrajectoryAnalysis(
+        learner, analyst, registry, cfg.analysis, run, cfg.goal, merge_ephemeral=merge
+    )
     table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
     ids = skill_index(kb.skills)
     key = jax.random.PRNGKey(cfg.seed + len(library.records))
@@ -237,7 +264,7 @@ def train_scalar(
     # last metrics record counts them; budgets and curves go on from there
     spent = [r.get("frames", 0) for r in run.read_metrics()[-1:]]
     total_frames = max([sum(r.frames for r in library.records), *spent])
-    restarts: dict[str, int] = {}
+    restarts = library.restarts  # saved with the library: the bound holds across resumes
     retrains: dict[str, int] = {}
     runs: dict[str, _SkillRun] = {}
     budget_spent = False
@@ -265,7 +292,7 @@ def train_scalar(
         )
 
     while True:
-        index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan)
+        index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan, merge)
         if index is None:
             break
         target = steps[-1]
@@ -286,6 +313,7 @@ def train_scalar(
             metrics = jax.device_get(metrics)
             check_finite(metrics, skill_run.spent_updates + 1)
             tracker.add(metrics)
+            analysis.episode_length = tracker.episode_length
             frames += learner.derived.frames_per_update
             skill_run.spent_updates += 1
             target_frames += float(metrics["target_frames"])
@@ -298,7 +326,7 @@ def train_scalar(
             if progress:
                 progress(record)
             if curves.due(total_frames + frames):
-                goal_steps = make_plan(kb, cfg.goal).steps
+                goal_steps = make_plan(kb, cfg.goal, merge_ephemeral=merge).steps
                 goal_plan = PlanArrays.build(
                     [(ids[s.skill], s.n) for s in goal_steps], cfg.scalar.max_plan
                 )
@@ -380,7 +408,7 @@ def train_scalar(
         save_library(lib_path, library)
         status("running")
     if curves.on and (curves.last is None or curves.last["frames"] < total_frames):
-        goal_steps = make_plan(kb, cfg.goal).steps
+        goal_steps = make_plan(kb, cfg.goal, merge_ephemeral=merge).steps
         goal_plan = PlanArrays.build([(ids[s.skill], s.n) for s in goal_steps], cfg.scalar.max_plan)
         wall = prior_wall + time.perf_counter() - began
         args = (table, goal_plan, goal_steps)

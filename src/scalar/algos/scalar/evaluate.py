@@ -131,12 +131,14 @@ def evaluate_scalar(
     max_steps: int | None = None,
     chunk: int = 200,
     progress: Callable[[int, int, int], None] | None = None,
+    merge_ephemeral: bool = False,
 ) -> dict:
-    """Evaluate a saved library's goal plan (planned from its KB as trained)."""
+    """Evaluate a saved library's goal plan (planned from its KB as trained, with
+    ephemeral substitution where the run trained with it)."""
     net = make_skill_net(library.moe, library.backbone)
     evaluator = ScalarEvaluator(env_config, net, max_plan, episodes, max_steps, chunk)
     kb = parse_kb(library.kb)
-    steps = make_plan(kb, goal).steps
+    steps = make_plan(kb, goal, merge_ephemeral=merge_ephemeral).steps
     ids = skill_index(kb.skills)
     table = compile_skills(kb.skills, evaluator.env.registry, max_skills=library.moe.max_skills)
     plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], max_plan)

@@ -52,6 +52,9 @@ class Library:
     params: Any = None
     backbone: BackboneConfig | None = None
     """None: SCALAR-FC."""
+    restarts: dict[str, int] = field(default_factory=dict)
+    """Restarts spent per skill (revisions of its spec while it trained), kept across
+    ``scalar resume`` so that the restart bound holds for the whole run."""
 
     @property
     def trained(self) -> set[str]:
@@ -68,6 +71,7 @@ def save_library(path: Path, library: Library) -> None:
         "moe": library.moe.to_dict(),
         "kb": library.kb,
         "records": [asdict(r) for r in library.records],
+        "restarts": dict(library.restarts),
     }
     if library.backbone is not None and library.backbone.kind != "fc":
         meta["backbone"] = library.backbone.to_dict()
@@ -86,7 +90,8 @@ def load_library(path: Path) -> Library:
         ]
         moe = MoEConfig(**meta["moe"])
         backbone = BackboneConfig(**meta["backbone"]) if "backbone" in meta else None
+        restarts = {str(k): int(v) for k, v in dict(meta.get("restarts", {})).items()}
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: unreadable library ({type(err).__name__}: {err})") from None
     params = read_item(path, "params") if records or (resolve(path) / "params").is_dir() else None
-    return Library(moe, meta["kb"], records, params, backbone)
+    return Library(moe, meta["kb"], records, params, backbone, restarts)

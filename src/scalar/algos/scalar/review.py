@@ -7,16 +7,23 @@ already trained prerequisites (seen in the same recordings) update the KB and th
 plan without retraining them: the online adaptation of §4.5. A skill that ends its
 budget below the failure threshold has its failed executions reviewed for missing
 prerequisites. Every version is kept in RUN_DIR/specs with its diff and evidence.
+
+Revisions are held steady (issue 13, item 0): decreases are attributed to the skill
+whose work they are (:mod:`scalar.analysis.attribution`); a revision that sets a count
+back to a value it held before needs a second recording that agrees; and one count of
+one skill changes at most ``AnalysisConfig.max_count_changes`` times in a run.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 
 import jax
 
 from scalar.algos.scalar.record import make_recorder
+from scalar.analysis.attribution import Attribution, absorbed_part
 from scalar.analysis.recordings import concat, extract
 from scalar.analysis.revision import Analyst, Evidence, Revision, spec_diff
 from scalar.analysis.trajectory import Execution, render_many
@@ -37,13 +44,24 @@ class AnalysisConfig:
     record_steps: int = 256
     """Env steps per recording round."""
     max_rounds: int = 4
-    """Recording rounds at most per analysis (fewer executions are analysed if rare)."""
+    """Recording rounds at most when the chain's episode length is not known yet."""
+    window_episodes: float = 2.0
+    """Otherwise a recording spans this many of the chain's mean training episode
+    length (Eat Plant's ~600-step wait needs more than 4 x 256 steps)..."""
+    max_record_steps: int = 4096
+    """...but never more env steps than this (a recording stops at K successes)."""
     failure_below: float = 0.02
     """A skill whose budget ends below this success rate gets failure analysis."""
     adapt_trained: bool = True
     """Also review trained prerequisites seen in the recordings (online adaptation)."""
     min_prerequisite_successes: int = 3
     """Successful executions a trained prerequisite needs before it is reviewed."""
+    confirm_undo: bool = True
+    """A revision that sets a count back to an earlier value is kept only if a second,
+    independent recording gives the same value."""
+    max_count_changes: int = 2
+    """Changes one skill's count of one item may have in a run; later ones are refused
+    (an oscillating count stops restarting its skill)."""
 
 
 @dataclass
@@ -64,23 +82,48 @@ class TrajectoryAnalysis:
     """Records executions with the learner's policy and hands them to an analyst."""
 
     def __init__(
-        self, learner, analyst: Analyst, registry, cfg: AnalysisConfig, run: RunDir, goal: str
+        self,
+        learner,
+        analyst: Analyst,
+        registry,
+        cfg: AnalysisConfig,
+        run: RunDir,
+        goal: str,
+        merge_ephemeral: bool = False,
     ):
         self.learner, self.analyst, self.registry = learner, analyst, registry
         self.cfg, self.run, self.goal = cfg, run, goal
+        self.merge_ephemeral = merge_ephemeral
+        """Plans fold ephemeral skills into their users (ephemeral substitution)."""
         self._record = None
         self.reviewed: set[tuple[str, str]] = set()
         """(skill, spec json) already reviewed as a trained prerequisite."""
+        self._held: dict[str, list[dict]] | None = None
+        """Per skill, the spec (json) it held at each saved revision, oldest first."""
+        self.episode_length: float | None = None
+        """The chain's mean episode length in training (set by the curriculum)."""
 
-    def record(self, state, steps, success: bool) -> dict[int, list[Execution]]:
-        """Executions per plan step, recorded until the target has K of the wanted kind."""
+    @property
+    def rounds(self) -> int:
+        """Recording rounds at most: enough for ``window_episodes`` mean episodes of the
+        chain, within ``max_record_steps``; ``max_rounds`` while the length is unknown."""
+        cfg = self.cfg
+        if not self.episode_length:
+            return cfg.max_rounds
+        window = min(cfg.window_episodes * self.episode_length, cfg.max_record_steps)
+        return max(1, math.ceil(window / cfg.record_steps))
+
+    def record(self, state, steps, success: bool, salt: int = 0) -> dict[int, list[Execution]]:
+        """Executions per plan step, recorded until the target has K of the wanted kind.
+
+        ``salt`` picks other worlds and actions (a second, independent recording)."""
         if self._record is None:
             self._record = make_recorder(self.learner, self.cfg.record_steps)
         target = len(steps) - 1
         pairs = [(s.skill, s.n) for s in steps]
         carry, traces, found = (state.chain, state.memory), [], {}
-        for round_ in range(self.cfg.max_rounds):
-            key = jax.random.fold_in(state.key, 7919 + round_)
+        for round_ in range(self.rounds):
+            key = jax.random.fold_in(state.key, 7919 + 1009 * salt + round_)
             carry, trace = self._record(state, carry, key, round_ == 0)
             traces.append(jax.device_get(trace))
             unfinished = None if success else self.cfg.record_steps // 2
@@ -100,9 +143,12 @@ class TrajectoryAnalysis:
         wins = tuple(e for e in found[len(steps) - 1] if e.success)
         if wins:
             evidence = Evidence("success", target.skill, target.n, wins, plan=plan, **context)
-            outcome.target = self._review(kb.skill(target.skill), kb, evidence)
+            again = self._again(state, steps, len(steps) - 1, evidence)
+            outcome.target = self._review(kb.skill(target.skill), kb, evidence, again)
         if outcome.target is None and self.cfg.adapt_trained:
             revisions = []
+            for i in range(len(steps)):  # the skills steps folded in, the target's too
+                kb = self._review_absorbed(state, kb, steps, i, found, plan, revisions, context)
             for i, step in enumerate(steps[:-1]):
                 spec = kb.skill(step.skill)
                 mark = (step.skill, spec.model_dump_json())
@@ -115,7 +161,7 @@ class TrajectoryAnalysis:
                 evidence = Evidence(
                     "success", step.skill, step.n, good, plan=plan, trained=True, **context
                 )
-                revision = self._review(spec, kb, evidence)
+                revision = self._review(spec, kb, evidence, self._again(state, steps, i, evidence))
                 if revision is not None:
                     revisions.append(revision)
                     kb = replace_skill(kb, revision.spec)
@@ -129,15 +175,41 @@ class TrajectoryAnalysis:
         plan = tuple((s.skill, s.n) for s in steps)
         revisions = []
         for i, step in enumerate(steps):
+            kb = self._review_absorbed(state, kb, steps, i, found, plan, revisions, {})
             good = tuple(e for e in found[i] if e.success)
             if len(good) < self.cfg.min_prerequisite_successes:
                 continue
             evidence = Evidence("success", step.skill, step.n, good, plan=plan, trained=True)
-            revision = self._review(kb.skill(step.skill), kb, evidence)
+            again = self._again(state, steps, i, evidence)
+            revision = self._review(kb.skill(step.skill), kb, evidence, again)
             if revision is not None:
                 revisions.append(revision)
                 kb = replace_skill(kb, revision.spec)
         return revisions
+
+    def _review_absorbed(self, state, kb, steps, i, found, plan, revisions, context):
+        """Review the skills step ``i`` folded in (ephemeral substitution) from its
+        successes, each cut at that skill's own work (a placed table); revisions are
+        appended to ``revisions``; returns the KB with them. The skill is not retrained:
+        its user carries it out."""
+        step = steps[i]
+        for name, n in getattr(step, "absorbed", ()):
+            spec = kb.skill(name)
+            mark = (name, spec.model_dump_json())
+            if mark in self.reviewed:
+                continue
+            attribution = Attribution(kb, kb.skill(step.skill))
+            parts = [absorbed_part(e, attribution, name, n) for e in found[i] if e.success]
+            good = tuple(p for p in parts if p is not None)
+            if len(good) < self.cfg.min_prerequisite_successes:
+                continue
+            self.reviewed.add(mark)
+            evidence = Evidence("success", name, n, good, plan=plan, trained=True, **context)
+            revision = self._review(spec, kb, evidence)
+            if revision is not None:
+                revisions.append(revision)
+                kb = replace_skill(kb, revision.spec)
+        return kb
 
     def on_failure(self, state, kb: KnowledgeBase, steps, context: dict) -> ReviewOutcome:
         """Review the target's failed executions for missing prerequisites."""
@@ -151,24 +223,120 @@ class TrajectoryAnalysis:
         outcome.target = self._review(kb.skill(target.skill), kb, evidence)
         return outcome
 
-    def _review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence):
+    def _again(self, state, steps, index: int, evidence: Evidence):
+        """A second recording's successes of plan step ``index``, as evidence like
+        ``evidence`` (called only to confirm an undo)."""
+
+        def record_again() -> Evidence:
+            found = self.record(state, steps, success=True, salt=1)
+            wins = tuple(e for e in found[index] if e.success)
+            return Evidence(
+                "success",
+                evidence.skill,
+                evidence.n,
+                wins,
+                success_rate=evidence.success_rate,
+                frames=evidence.frames,
+                plan=evidence.plan,
+                trained=evidence.trained,
+            )
+
+        return record_again
+
+    def _review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence, again=None):
         revision = self.analyst.review(spec, kb, evidence)
         if revision is None or revision.spec == spec:
             self._log(spec, None, evidence)
+            return None
+        revision, held = self._steady(spec, kb, revision, again)
+        if revision is None:
+            self._log(spec, None, evidence, refused="; ".join(held))
             return None
         problem = self._unplannable(replace_skill(kb, revision.spec))
         if problem:
             self._log(spec, None, evidence, refused=problem)
             return None
-        self._save_version(spec, revision, evidence)
+        if held:
+            revision = Revision(
+                revision.spec,
+                revision.analyst,
+                (*revision.reasons, *held),
+                revision.details,
+            )
+        self._save_version(spec, revision, evidence, kb)
         return revision
+
+    # -- steadiness --------------------------------------------------------------------
+    def held_values(self, skill: str, key: str, current: SkillSpec) -> list[tuple]:
+        """The (requirement, consumption) of ``key`` that ``skill`` has held in this run,
+        oldest first, ending with the current one (consecutive repeats merged)."""
+        if self._held is None:
+            self._held = {}
+            folder = self.run.path / "specs"
+            records = []
+            for path in folder.glob("*.v*.json") if folder.is_dir() else ():
+                try:
+                    record = json.loads(path.read_text())
+                    records.append((int(record["version"]), record["skill"], record["before"]))
+                except (OSError, ValueError, KeyError, TypeError):
+                    continue  # a damaged version file: its history is not counted
+            for _, name, before in sorted(records, key=lambda r: r[0]):
+                self._held.setdefault(name, []).append(before)
+        values = [_count_of(s, key) for s in self._held.get(skill, [])]
+        values.append(_count_of(current.model_dump(mode="json"), key))
+        return [v for i, v in enumerate(values) if i == 0 or v != values[i - 1]]
+
+    def _steady(self, spec: SkillSpec, kb: KnowledgeBase, revision: Revision, again):
+        """``revision`` without the count changes that would oscillate; (None, reasons)
+        when nothing of it is left. An undo stands only if a second recording agrees."""
+        new = revision.spec.model_dump(mode="json")
+        old = spec.model_dump(mode="json")
+        keys = {
+            k
+            for f in ("requirements", "consumption")
+            for k in spec_diff(spec, revision.spec).get(f, {})
+        }
+        held: list[str] = []
+        second: Revision | None | bool = False  # False: not recorded yet
+        for key in sorted(keys):
+            values = self.held_values(spec.skill_name, key, spec)
+            proposed = _count_of(new, key)
+            if len(values) - 1 >= self.cfg.max_count_changes:
+                held.append(
+                    f"kept {key!r}: it changed {len(values) - 1} times already "
+                    f"(AnalysisConfig.max_count_changes {self.cfg.max_count_changes})"
+                )
+            elif self.cfg.confirm_undo and proposed in values[:-1]:
+                if second is False:
+                    second = self.analyst.review(spec, kb, again()) if again else None
+                confirmed = second is not None and (
+                    _count_of(second.spec.model_dump(mode="json"), key) == proposed
+                )
+                if confirmed:
+                    continue
+                held.append(
+                    f"kept {key!r}: undoing an earlier revision needs a second recording that agrees"
+                )
+            else:
+                continue
+            for field in ("requirements", "consumption"):
+                if key in old[field]:
+                    new[field][key] = old[field][key]
+                else:
+                    new[field].pop(key, None)
+        if not held:
+            return revision, held
+        steady = SkillSpec.model_validate(new)
+        if steady == spec:
+            return None, held
+        return Revision(steady, revision.analyst, revision.reasons, revision.details), held
 
     def _unplannable(self, kb: KnowledgeBase) -> str | None:
         """Why a run cannot go on with ``kb``, or None: the goal no longer plans (e.g. a
         cycle), or its plan outgrows the shapes the run compiled (plan length, the
         routing bound, K_max). Such a revision is refused and the run goes on."""
         try:
-            steps = make_plan(kb, self.goal).steps
+            steps = make_plan(kb, self.goal, merge_ephemeral=self.merge_ephemeral).steps
         except (PlanningError, ValueError) as err:
             return f"goal {self.goal!r} unplannable: {str(err).splitlines()[0]}"
         scalar = self.learner.scalar
@@ -206,9 +374,13 @@ class TrajectoryAnalysis:
         with (self.run.path / "analysis.jsonl").open("a") as f:
             f.write(json.dumps(line) + "\n")
 
-    def _save_version(self, old: SkillSpec, revision: Revision, evidence: Evidence) -> None:
+    def _save_version(
+        self, old: SkillSpec, revision: Revision, evidence: Evidence, kb: KnowledgeBase
+    ) -> None:
         """RUN_DIR/specs/<skill>.vN.json: before, after, diff, reasons and evidence."""
         self._log(old, revision, evidence)
+        if self._held is not None:
+            self._held.setdefault(old.skill_name, []).append(old.model_dump(mode="json"))
         folder = self.run.path / "specs"
         folder.mkdir(exist_ok=True)
         slug = old.skill_name.lower().replace(" ", "_")
@@ -223,12 +395,19 @@ class TrajectoryAnalysis:
             "after": revision.spec.model_dump(mode="json"),
             "details": revision.details,
             "evidence": evidence.to_dict(),
-            "evidence_text": render_many(list(evidence.executions)),
+            "evidence_text": render_many(
+                list(evidence.executions), owner=Attribution(kb, old).owner
+            ),
         }
         path = folder / f"{slug}.v{version}.json"
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(record, indent=2, default=str))
         tmp.replace(path)
+
+
+def _count_of(spec: dict, key: str) -> tuple:
+    """(requirement, consumption) of ``key`` in a spec's json, None where absent."""
+    return (spec.get("requirements", {}).get(key), spec.get("consumption", {}).get(key))
 
 
 def replace_skill(kb: KnowledgeBase, spec: SkillSpec) -> KnowledgeBase:
