@@ -123,6 +123,21 @@ def test_a_pickaxe_that_places_its_own_table_consumes_only_its_own_wood():
     assert revision.details["attributed_to_other_skills"] == {"Place Table": {"wood": 2.0}}
 
 
+def test_a_placing_action_that_did_nothing_is_nobodys_work():
+    """A failed PLACE_TABLE seen only because food ran down on that step is not a table:
+    cut there, Place Table would look as if it consumed nothing (the demo run's bug)."""
+    from scalar.analysis.attribution import Attribution, absorbed_part
+
+    attribution = Attribution(KB, KB.skill("Make Wood Pickaxe"))
+    hungry = Change(1, "PLACE_TABLE", {"intrinsic:food": -1})
+    table = Change(3, "PLACE_TABLE", {"wood": -2})
+    make = Change(5, "MAKE_WOOD_PICKAXE", {"wood": -1, "wood_pickaxe": 1})
+    assert attribution.owner(hungry) is None and attribution.owner(table) == "Place Table"
+    run = execution("Make Wood Pickaxe", [hungry, table, make], {"wood": 3})
+    part = absorbed_part(run, attribution, "Place Table", 1)
+    assert part.changes == (hungry, table) and part.consumed({"wood"}) == {"wood": 2.0}
+
+
 def test_a_decrease_no_skill_explains_stays_the_skills_own():
     """Attribution hides nothing the KB cannot account for."""
     spec = KB.skill("Collect Stone")

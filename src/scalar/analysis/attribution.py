@@ -50,13 +50,22 @@ class Attribution:
                     self.gainers.setdefault(key, other.skill_name)
 
     def owner(self, change: Change) -> str | None:
-        """The other skill this change belongs to, or None for the analysed skill's own."""
+        """The other skill this change belongs to, or None for the analysed skill's own.
+
+        An action counts only where it did something: it used up an item or gave its
+        product (a PLACE_TABLE with nowhere to place, seen because food ran down on the
+        same step, is nobody's work)."""
         products = action_products(change.action)
-        if any(p in self.own for p in products):
-            return None
-        for product in products:
-            if product in self.gainers:
-                return self.gainers[product]
+        worked = any(
+            (d < 0 and not k.startswith("intrinsic:")) or (d > 0 and k in products)
+            for k, d in change.deltas.items()
+        )
+        if products and worked:
+            if any(p in self.own for p in products):
+                return None
+            for product in products:
+                if product in self.gainers:
+                    return self.gainers[product]
         for key, delta in change.deltas.items():
             if delta > 0 and key in self.gainers:
                 return self.gainers[key]
