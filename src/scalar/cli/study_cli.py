@@ -59,7 +59,7 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
     """The counts trajectory analysis corrected in a run, before and after (cf. Figure 3)."""
     from rich.table import Table
 
-    from scalar.algos.scalar.spec_history import count_changes
+    from scalar.algos.scalar.spec_history import count_changes, goal_plans, held_back
     from scalar.experiments.rundir import RunDir, RunDirError
 
     try:
@@ -75,6 +75,15 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
             + (" ..." if len(skipped) > 5 else ""),
             soft_wrap=True,
         )
+    plans = goal_plans(run_dir)
+    if plans is not None:
+        before, after = plans
+        console.print("goal plan with the starting KB: " + " -> ".join(before), soft_wrap=True)
+        same = " (unchanged)" if before == after else ""
+        label = f"goal plan as trained{same}:"
+        console.print(f"{label:<32}" + " -> ".join(after), soft_wrap=True)
+    for line in held_back(run_dir):
+        console.print(f"held back: {line}", soft_wrap=True)
     if not rows:
         console.print(f"no spec was revised in {run_dir}")
         return

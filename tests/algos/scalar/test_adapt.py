@@ -68,6 +68,12 @@ def test_a_changed_recipe_is_adopted_without_retraining(finished_run, monkeypatc
     # the policy is kept as trained
     for a, b in zip(library.params["experts"][0]["w"], params_before["experts"][0]["w"]):
         assert (a == b).all()
+    # scalar history gives the goal plan before and after (Collect Wood carries 3 now)
+    result = CliRunner().invoke(app, ["history", str(run.path)])
+    assert result.exit_code == 0, result.output
+    assert "goal plan with the starting KB: Collect Wood(2) -> Place Table(1)" in result.output
+    assert "goal plan as trained:" in result.output
+    assert "Collect Wood(3) -> Place Table(1)" in result.output
     # a second look at the same executions changes nothing
     result = CliRunner().invoke(app, ["analyze", str(run.path)])
     assert result.exit_code == 0 and "unchanged" in result.output

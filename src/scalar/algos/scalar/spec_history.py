@@ -77,3 +77,42 @@ def _changes(version: dict) -> list[CountChange]:
                 )
             )
     return rows
+
+
+def goal_plans(run_path: Path) -> tuple[list[str], list[str]] | None:
+    """The goal's plan with the run's starting KB and with its library's KB (as trained,
+    ephemeral substitution as the run had it), as ``Skill(n) [+ folded]`` labels; None
+    when either cannot be read or planned."""
+    from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
+    from scalar.planner import PlanningError, plan
+    from scalar.planner.render import step_label
+    from scalar.skills import KBError, parse_kb
+
+    run_path = Path(run_path)
+    try:
+        cfg = TrainRunConfig.from_dict(json.loads((run_path / "config.json").read_text()))
+        meta = json.loads((run_path / "library" / "meta.json").read_text())
+        merge = cfg.ephemeral_substitution
+        before = plan(load_run_kb(cfg), cfg.goal, merge_ephemeral=merge).steps
+        after = plan(parse_kb(meta["kb"]), cfg.goal, merge_ephemeral=merge).steps
+    except (OSError, ValueError, KeyError, TypeError, KBError, PlanningError):
+        return None
+    return [step_label(s) for s in before], [step_label(s) for s in after]
+
+
+def held_back(run_path: Path) -> list[str]:
+    """Revisions analysis refused or held back (analysis.jsonl ``refused``), one line each."""
+    path = Path(run_path) / "analysis.jsonl"
+    lines = []
+    try:
+        text = path.read_text(encoding="utf-8") if path.exists() else ""
+    except OSError:
+        return []
+    for raw in text.splitlines():
+        try:
+            record = json.loads(raw)
+        except ValueError:
+            continue
+        if isinstance(record, dict) and record.get("refused"):
+            lines.append(f"{record.get('skill', '?')}: {record['refused']}")
+    return lines

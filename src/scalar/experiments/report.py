@@ -1,0 +1,633 @@
+"""``scalar report``: one self-contained report.html for a run, seeds or experiment directory.
+
+A run's results are spread over a dozen files (config, status, evaluations, curves, the
+KB as trained, spec versions, the policy itself); the page puts them side by side:
+config and hardware, rate tables, curves, the skill graph, what analysis corrected and
+why, and an episode of the trained policy. Every image is inlined (PNG and GIF as data
+URIs, the graph as inline SVG) and there is no external CSS or script, so the file can
+be mailed or opened offline. A damaged or missing file skips its part with a one-line
+note; nothing read from disk reaches the page unescaped.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from scalar.experiments.episode import BLOCK_PIXELS, baseline_episode, scalar_episode
+from scalar.experiments.report_io import (
+    Skip,
+    esc,
+    goal_plan,
+    plan_text,
+    read_json,
+    read_jsonl,
+    run_config,
+)
+from scalar.experiments.rundir import write_text_atomic
+from scalar.experiments.skill_graph import skill_graph_svg
+
+MAX_SERIES = 8
+"""Evaluation series drawn at most (a baseline's achievements, the most reached)."""
+EVIDENCE_CHARS = 200_000
+"""An evidence text longer than this is cut (the page stays openable)."""
+
+
+@dataclass(frozen=True)
+class Subject:
+    """What the report is about: the directory, its kind, and the run whose library,
+    spec versions and policy fill the run-level sections (None: there is none)."""
+
+    path: Path
+    kind: str  # run | seeds | experiment
+    run: Path | None
+    where: str
+    """One sentence saying which run the run-level sections show."""
+
+
+# -- reading files that may be damaged --------------------------------------------------
+
+
+def _status(run: Path) -> str | None:
+    try:
+        return read_json(run / "status.json").get("state")
+    except Skip:
+        return None
+
+
+# -- what the path is -------------------------------------------------------------------
+def subject_of(path: Path) -> Subject:
+    """The Subject at ``path``; ValueError (one line) when it is none of the three kinds."""
+    path = Path(path)
+    if (path / "experiment.json").is_file():
+        run, key = _first_scalar_cell(path)
+        where = f"Run-level sections show cell {key} ({run})." if run else ""
+        return Subject(path, "experiment", run, where or "No finished SCALAR cell to show.")
+    if (path / "seeds.json").is_file():
+        run = path / "seed-0"
+        return Subject(path, "seeds", run, f"Run-level sections show {run.name}.")
+    if (path / "config.json").is_file() and (path / "status.json").is_file():
+        return Subject(path, "run", path, "")
+    raise ValueError(
+        f"{path} is neither a run directory (config.json + status.json) "
+        "nor an experiment directory (experiment.json)"
+    )
+
+
+def _first_scalar_cell(exp_dir: Path) -> tuple[Path | None, str]:
+    try:
+        cells = read_json(exp_dir / "experiment.json").get("cells", [])
+    except Skip:
+        return None, ""
+    for cell in cells if isinstance(cells, list) else []:
+        if not isinstance(cell, dict) or cell.get("kind") != "scalar":
+            continue
+        path = exp_dir / "runs" / str(cell.get("key"))
+        run = path / "seed-0" if (path / "seeds.json").is_file() else path
+        if _status(run) == "finished" and (run / "library" / "meta.json").is_file():
+            return run, str(cell.get("key"))
+    return None, ""
+
+
+def is_scalar(run: Path) -> bool:
+    config = read_json(run / "config.json")
+    return str(config.get("algo", "")).lower() == "scalar"
+
+
+# -- HTML pieces --------------------------------------------------------------------------
+
+
+def note(text: str) -> str:
+    return f'<p class="note">{esc(text)}</p>'
+
+
+def pre_json(data: Any) -> str:
+    return f"<pre>{esc(json.dumps(data, indent=2, default=str))}</pre>"
+
+
+def table(header: list[str], rows: list[list[Any]]) -> str:
+    """An HTML table, every cell escaped."""
+    head = "".join(f"<th>{esc(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def markdown_html(text: str) -> str:
+    """table.md as HTML: pipe tables as tables, ``#`` lines as headings, the rest as
+    paragraphs (all that table.md holds)."""
+    out, block = [], []
+
+    def flush() -> None:
+        rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in block]
+        rows = [r for r in rows if not all(c and set(c) <= set("-: ") for c in r)]
+        if rows:
+            width = max(len(r) for r in rows)
+            out.append(table(rows[0], [r + [""] * (width - len(r)) for r in rows[1:]]))
+        block.clear()
+
+    for line in text.splitlines():
+        if line.strip().startswith("|"):
+            block.append(line)
+            continue
+        flush()
+        if line.startswith("#"):
+            out.append(f"<h3>{esc(line.lstrip('#').strip())}</h3>")
+        elif line.strip():
+            out.append(f"<p>{esc(line.strip())}</p>")
+    flush()
+    return "\n".join(out)
+
+
+def data_uri(data: bytes, mime: str) -> str:
+    return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
+
+
+def img(data: bytes, mime: str, alt: str, css: str = "") -> str:
+    style = f' class="{css}"' if css else ""
+    return f'<img{style} alt="{esc(alt)}" src="{data_uri(data, mime)}">'
+
+
+def pct(rate: Any) -> str:
+    return "—" if not isinstance(rate, int | float) else f"{100 * rate:.1f}"
+
+
+# -- 1. config and hardware ------------------------------------------------------------
+def hardware_html() -> str:
+    import jax
+
+    rows = [
+        ["platform", platform.platform()],
+        ["python", platform.python_version()],
+        ["CPU count", os.cpu_count()],
+        ["jax", jax.__version__],
+        ["jax.devices()", ", ".join(f"{d.platform}:{d.device_kind}" for d in jax.devices())],
+    ]
+    return "<h3>Hardware (report machine)</h3>" + table(["", "value"], rows)
+
+
+def status_rows(status: dict) -> list[list[Any]]:
+    return [[k, v] for k, v in status.items() if not isinstance(v, dict | list)]
+
+
+def config_section(subject: Subject) -> str:
+    path = subject.path
+    if subject.kind == "experiment":
+        parts = [
+            ("experiment.json", lambda: pre_json(read_json(path / "experiment.json"))),
+            ("Cells (results.json)", lambda: _cells_html(path)),
+        ]
+    elif subject.kind == "seeds":
+        parts = [
+            ("seeds.json", lambda: pre_json(read_json(path / "seeds.json"))),
+            ("status.json per seed", lambda: _seed_status_html(path)),
+        ]
+    else:
+        parts = [
+            ("config.json", lambda: pre_json(read_json(path / "config.json"))),
+            ("status.json", lambda: table(["", ""], status_rows(read_json(path / "status.json")))),
+        ]
+    shown = [f"<h3>{esc(title)}</h3>{guarded(build)}" for title, build in parts]
+    return "\n".join([*shown, guarded(hardware_html)])
+
+
+def _cells_html(path: Path) -> str:
+    cells = read_json(path / "results.json").get("cells", [])
+    rows = []
+    for cell in cells if isinstance(cells, list) else []:
+        if isinstance(cell, dict):
+            frames = cell.get("frames", {})
+            mean = frames.get("mean") if isinstance(frames, dict) else frames
+            rows.append(
+                [
+                    cell.get("key"),
+                    cell.get("kind"),
+                    cell.get("seeds"),
+                    mean,
+                    cell.get("wall_time_s"),
+                    cell.get("compilations"),
+                ]
+            )
+    return table(["cell", "kind", "seeds", "frames", "wall time (s)", "compilations"], rows)
+
+
+def _seed_status_html(path: Path) -> str:
+    rows = []
+    for run in sorted(path.glob("seed-*")):
+        try:
+            status = read_json(run / "status.json")
+        except Skip as err:
+            rows.append([run.name, str(err), "", "", ""])
+            continue
+        keys = ("state", "frames", "wall_time_s", "compilations")
+        rows.append([run.name, *(status.get(k, "—") for k in keys)])
+    return table(["seed", "state", "frames", "wall time (s)", "compilations"], rows)
+
+
+# -- 2. tables and curves ---------------------------------------------------------------
+def tables_section(subject: Subject) -> str:
+    path = subject.path
+    if subject.kind == "experiment":
+        try:
+            text = (path / "table.md").read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise Skip(f"table.md: {type(err).__name__}") from None
+        return markdown_html(text)
+    result = read_json(path / "eval.json")
+    if result.get("kind") == "seeds":
+        return _seeds_rates_html(result)
+    return eval_html(result)
+
+
+def eval_html(result: dict) -> str:
+    rows = []
+    if isinstance(result.get("goal_success"), dict):
+        goal = result["goal_success"]
+        rows.append(
+            [f"goal: {result.get('goal', '?')}", pct(goal.get("rate")), pct(goal.get("se"))]
+        )
+    for group in ("step_success", "achievements"):
+        values = result.get(group)
+        for name, rate in (values if isinstance(values, dict) else {}).items():
+            if isinstance(rate, dict):
+                rows.append([f"{group}: {name}", pct(rate.get("rate")), pct(rate.get("se"))])
+    facts = [
+        [k, result[k]]
+        for k in ("policy", "episodes", "length_mean", "return_mean", "truncated")
+        if k in result
+    ]
+    return table(["", "value"], facts) + table(["rate", "success (%)", "SE (%)"], rows)
+
+
+def _seeds_rates_html(result: dict) -> str:
+    rows = []
+    for name, r in (result.get("rates") or {}).items():
+        if isinstance(r, dict):
+            ci = r.get("iqm_ci") or ["?", "?"]
+            per_seed = ", ".join(pct(v) for v in r.get("per_seed", []))
+            ci_text = f"[{pct(ci[0])}, {pct(ci[1])}]" if len(ci) == 2 else "—"
+            rows.append(
+                [name, pct(r.get("mean")), pct(r.get("se")), pct(r.get("iqm")), ci_text, per_seed]
+            )
+    head = f"{len(result.get('seeds', []))} seeds, {result.get('episodes_per_seed', '?')} episodes each; in %."
+    return f"<p>{esc(head)}</p>" + table(
+        ["rate", "mean", "SE", "IQM", "IQM 95% CI", "per seed"], rows
+    )
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure_png(fig) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    _plt().close(fig)
+    return buffer.getvalue()
+
+
+def eval_points(records: list[dict]) -> dict[str, list[tuple[float, float, float]]]:
+    """(frames, rate, se) per series of evals.jsonl: the goal for SCALAR, else every
+    achievement that was ever reached."""
+    series: dict[str, list[tuple[float, float, float]]] = {}
+    for r in records:
+        frames = r.get("frames")
+        if not isinstance(frames, int | float):
+            continue
+        rates = {"goal": r["goal_success"]} if isinstance(r.get("goal_success"), dict) else {}
+        if not rates and isinstance(r.get("achievements"), dict):
+            rates = r["achievements"]
+        for name, rate in rates.items():
+            if isinstance(rate, dict) and isinstance(rate.get("rate"), int | float):
+                series.setdefault(name, []).append((frames, rate["rate"], rate.get("se") or 0.0))
+    reached = {k: v for k, v in series.items() if max(p[1] for p in v) > 0 or k == "goal"}
+    best = sorted(reached, key=lambda k: -max(p[1] for p in reached[k]))[:MAX_SERIES]
+    return {k: reached[k] for k in best}
+
+
+def training_points(records: list[dict]) -> tuple[str, dict[str, list[tuple[float, float]]]]:
+    """(what, points per series) of metrics.jsonl: success per skill in training
+    (SCALAR) or the mean episode return (baselines)."""
+    key = "success_rate" if any("success_rate" in r for r in records) else "return_mean"
+    series: dict[str, list[tuple[float, float]]] = {}
+    for r in records:
+        if isinstance(r.get("frames"), int | float) and isinstance(r.get(key), int | float):
+            series.setdefault(str(r.get("skill", key)), []).append((r["frames"], r[key]))
+    return key, series
+
+
+def draw_curves(ax, panel: str, label: str, records: list[dict]) -> tuple[int, str]:
+    """Draw one run's series of ``panel`` (eval or train); (series drawn, y label)."""
+    if panel == "eval":
+        series = eval_points(records)
+        for name, pts in series.items():
+            x, y, se = zip(*pts)
+            pct_y, pct_se = [100 * v for v in y], [100 * s for s in se]
+            ax.errorbar(x, pct_y, pct_se, label=f"{label} {name}".strip(), capsize=2)
+        return len(series), "success (%)"
+    key, by_skill = training_points(records)
+    scale = 100 if key == "success_rate" else 1
+    for name, pts in by_skill.items():
+        x, y = zip(*pts)
+        ax.plot(x, [scale * v for v in y], ".-", ms=3, label=f"{label} {name}".strip())
+    return len(by_skill), "training success (%)" if scale == 100 else "episode return"
+
+
+def curve_pngs(runs: list[tuple[str, Path]]) -> list[str]:
+    """Two figures over the (label, run) pairs: fresh-world evaluations (evals.jsonl) and
+    training (metrics.jsonl); a run without the file gets a note instead."""
+    plt, parts = _plt(), []
+    for name, panel, title in (
+        ("evals.jsonl", "eval", "fresh-world evaluations (evals.jsonl)"),
+        ("metrics.jsonl", "train", "training (metrics.jsonl)"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        drawn, ylabel = 0, ""
+        for label, run in runs:
+            try:
+                records = read_jsonl(run / name)
+            except Skip as err:
+                parts.append(note(f"{label}: {err}" if label else str(err)))
+                continue
+            count, ylabel = draw_curves(ax, panel, label, records)
+            drawn += count
+        if drawn:
+            ax.set(xlabel="frames", ylabel=ylabel, title=title)
+            ax.legend(fontsize=7, ncol=2)
+            parts.append(img(figure_png(fig), "image/png", title))
+        else:
+            plt.close(fig)
+    return parts
+
+
+def curves_section(subject: Subject) -> str:
+    path = subject.path
+    if subject.kind == "experiment":
+        pngs = sorted((path / "figures").glob("*.png"))
+        if not pngs:
+            raise Skip("figures/: no PNG figures")
+        parts = []
+        for png in pngs:
+            try:
+                parts.append(
+                    f"<figure>{img(png.read_bytes(), 'image/png', png.stem)}<figcaption>{esc(png.name)}</figcaption></figure>"
+                )
+            except OSError as err:
+                parts.append(note(f"{png.name}: {type(err).__name__}"))
+        return "\n".join(parts)
+    runs = (
+        [("", path)]
+        if subject.kind == "run"
+        else [(p.name, p) for p in sorted(path.glob("seed-*"))]
+    )
+    return "\n".join(curve_pngs(runs)) or note("no curves")
+
+
+# -- 3. the skill graph -----------------------------------------------------------------
+
+
+def library_kb(run: Path) -> dict:
+    meta = read_json(run / "library" / "meta.json")
+    if not isinstance(meta.get("kb"), dict) or not isinstance(meta["kb"].get("skills"), list):
+        raise Skip("library/meta.json: holds no KB")
+    return meta["kb"]
+
+
+def skills_section(subject: Subject) -> str:
+    run = _scalar_run(subject)
+    from scalar.skills import parse_kb
+
+    kb = library_kb(run)
+    skills = [s for s in kb["skills"] if isinstance(s, dict) and "skill_name" in s]
+    cfg, parts = run_config(run), []
+    try:
+        steps = goal_plan(parse_kb(kb), cfg)
+    except Exception as err:  # noqa: BLE001 - a KB that no longer plans still has a graph
+        steps = []
+        parts.append(note(f"the goal {cfg.goal} does not plan with this KB ({type(err).__name__})"))
+    parts.append(
+        f"<p>{len(skills)} skills of the KB as trained; goal <b>{esc(cfg.goal)}</b>, its plan "
+        "highlighted (order, count). Hover an arrow for the keys it carries.</p>"
+    )
+    parts.append(skill_graph_svg(skills, steps))
+    rows = [
+        [
+            s["skill_name"],
+            _counts(s.get("requirements")),
+            _counts(s.get("consumption")),
+            ", ".join(s.get("gain") or {}),
+            "yes" if s.get("ephemeral") else "",
+        ]
+        for s in skills
+    ]
+    parts.append(table(["skill", "requirements", "consumption", "gain", "ephemeral"], rows))
+    return "\n".join(parts)
+
+
+def _counts(mapping: Any) -> str:
+    if not isinstance(mapping, dict):
+        return ""
+    return ", ".join(f"{k}: {str(v).removeprefix('lambda n:').strip()}" for k, v in mapping.items())
+
+
+def _scalar_run(subject: Subject) -> Path:
+    if subject.run is None:
+        raise Skip(subject.where)
+    if not is_scalar(subject.run):
+        raise Skip("A baseline run has no skill library: no skill graph, plans or analysis.")
+    return subject.run
+
+
+# -- 4. analysis: plans before and after, corrected counts ------------------------------
+def analysis_section(subject: Subject) -> str:
+    run = _scalar_run(subject)
+    from scalar.algos.scalar.curriculum import load_run_kb
+    from scalar.skills import parse_kb
+
+    cfg, parts = run_config(run), []
+    plans = {}
+    for label, kb_of in (
+        ("KB prior", lambda: load_run_kb(cfg)),
+        ("after analysis", lambda: parse_kb(library_kb(run))),
+    ):
+        try:
+            plans[label] = goal_plan(kb_of(), cfg)
+        except Skip as err:
+            parts.append(note(f"{label}: {err}"))
+        except Exception as err:  # noqa: BLE001 - one plan that fails still shows the other
+            parts.append(note(f"{label}: no plan ({type(err).__name__}: {str(err)[:200]})"))
+    rows = [[label, plan_text(steps)] for label, steps in plans.items()]
+    parts.append(f"<h3>Goal plan: {esc(cfg.goal)}</h3>" + table(["KB", "plan"], rows))
+    parts.append("<h3>Corrected counts (specs/)</h3>" + guarded(lambda: corrections_html(run)))
+    parts.append("<h3>Reviews (analysis.jsonl)</h3>" + guarded(lambda: reviews_html(run)))
+    return "\n".join(parts)
+
+
+def expression(value: Any) -> str:
+    """``lambda n: 4`` as ``4``: the count a spec field holds."""
+    return "—" if value is None else str(value).removeprefix("lambda n:").strip()
+
+
+def version_rows(version: dict) -> list[str]:
+    """The table rows of one spec version: a row per corrected count, the evidence in
+    one cell spanning them."""
+    changes = []
+    diff = version.get("diff") if isinstance(version.get("diff"), dict) else {}
+    for field, by_factor in diff.items():
+        for factor, change in (by_factor if isinstance(by_factor, dict) else {}).items():
+            ok = isinstance(change, list) and len(change) == 2
+            before, after = change if ok else ("?", "?")
+            changes.append([field, factor, expression(before), expression(after)])
+    if not changes:
+        return []
+    evidence = version.get("evidence") if isinstance(version.get("evidence"), dict) else {}
+    executions = evidence.get("executions")
+    summary = f"{evidence.get('kind', 'evidence')}, {len(executions or [])} executions"
+    text = str(version.get("evidence_text") or "(no evidence text)")[:EVIDENCE_CHARS]
+    head = [version.get("skill", "?"), version.get("version", "?"), version.get("analyst", "?")]
+    span = f' rowspan="{len(changes)}"'
+    rows = []
+    for i, change in enumerate(changes):
+        cells = "".join(f"<td>{esc(c)}</td>" for c in change)
+        if i == 0:
+            lead = "".join(f"<td{span}>{esc(c)}</td>" for c in head)
+            proof = f"<details><summary>{esc(summary)}</summary><pre>{esc(text)}</pre></details>"
+            cells = lead + cells + f"<td{span}>{proof}</td>"
+        rows.append(f"<tr>{cells}</tr>")
+    return rows
+
+
+def corrections_html(run: Path) -> str:
+    """Every count analysis corrected (RUN_DIR/specs/*.vN.json), with its evidence."""
+    from scalar.algos.scalar.spec_history import load_versions
+
+    if not (run / "specs").is_dir():
+        raise Skip("specs/: none (analysis changed nothing, or was off)")
+    skipped: list[str] = []
+    rows = [row for v in load_versions(run, skipped) for row in version_rows(v)]
+    parts = [note(f"unreadable spec versions left out: {', '.join(skipped)}")] if skipped else []
+    if not rows:
+        return "\n".join([*parts, note("no corrected counts")])
+    header = ["skill", "version", "analyst", "field", "factor", "before", "after", "evidence"]
+    head = "".join(f"<th>{esc(h)}</th>" for h in header)
+    parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>")
+    return "\n".join(parts)
+
+
+def reviews_html(run: Path) -> str:
+    """One row per review: what was looked at, by whom, what changed or was held back."""
+    records = read_jsonl(run / "analysis.jsonl")
+    keys = ("skill", "kind", "trained", "executions", "analyst", "changed")
+    rows = []
+    for i, r in enumerate(records, 1):
+        reasons = r.get("reasons")
+        reasons = "; ".join(map(str, reasons)) if isinstance(reasons, list) else reasons or ""
+        rows.append([i, *(r.get(k, "") for k in keys), reasons, r.get("refused") or ""])
+    header = ["#", *keys, "reasons", "held back"]
+    return table(header, rows) if rows else note("analysis.jsonl: no reviews")
+
+
+# -- 5. an episode of the trained policy ------------------------------------------------
+
+
+def episode_section(subject: Subject, gif: bool) -> str:
+    if not gif:
+        raise Skip("Episode rendering skipped (gif=False / --no-gif).")
+    if subject.run is None:
+        raise Skip(subject.where)
+    from scalar import jaxcache
+
+    jaxcache.enable()
+    run = subject.run
+    frames, caption = scalar_episode(run) if is_scalar(run) else baseline_episode(run)
+    import imageio.v3 as iio
+    import numpy as np
+
+    data = iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=120, loop=0)
+    return (
+        f"<p>{esc(caption)} {len(frames)} frames (Craftax's renderer, {BLOCK_PIXELS} px blocks).</p>"
+        + img(data, "image/gif", "episode", css="episode")
+    )
+
+
+# -- the page -----------------------------------------------------------------------------
+CSS = """
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1150px;color:#222;padding:0 1em}
+h2{border-bottom:2px solid #ccd;padding-bottom:.2em;margin-top:2em}
+table{border-collapse:collapse;margin:.6em 0;font-size:13px}
+th,td{border:1px solid #ccd;padding:3px 7px;text-align:left;vertical-align:top}
+th{background:#eef2f7} pre{background:#f6f8fa;padding:.6em;overflow:auto;max-height:420px;font-size:12px}
+.note{color:#8a5a00;font-style:italic} nav a{margin-right:1em}
+img{max-width:100%} img.episode{width:432px;image-rendering:pixelated}
+svg.graph{max-width:100%;height:auto;font-size:12px;font-family:system-ui,sans-serif}
+details summary{cursor:pointer} figure{margin:1em 0}
+"""
+
+SECTIONS = (
+    ("config", "Config and hardware"),
+    ("tables", "Tables"),
+    ("curves", "Curves"),
+    ("skills", "Skill graph"),
+    ("analysis", "Analysis: plans and corrected counts"),
+    ("episode", "An episode of the trained policy"),
+)
+
+
+def guarded(build: Callable[[], str]) -> str:
+    """``build()``, or the one-line note of why it could not be shown."""
+    try:
+        return build()
+    except Skip as err:
+        return note(str(err))
+    except Exception as err:  # noqa: BLE001 - one damaged part must not lose the page
+        return note(f"could not show this part: {type(err).__name__}: {str(err)[:300]}")
+
+
+def report_html(subject: Subject, gif: bool = True) -> str:
+    builders = {
+        "config": lambda: config_section(subject),
+        "tables": lambda: tables_section(subject),
+        "curves": lambda: curves_section(subject),
+        "skills": lambda: skills_section(subject),
+        "analysis": lambda: analysis_section(subject),
+        "episode": lambda: episode_section(subject, gif),
+    }
+    nav = "".join(f'<a href="#{sid}">{esc(title)}</a>' for sid, title in SECTIONS)
+    body = [
+        f"<h1>scalar report: {esc(subject.path.name)}</h1>",
+        f"<p>{esc(subject.kind)} directory {esc(subject.path)}; written "
+        f"{esc(datetime.now().isoformat(timespec='seconds'))}. {esc(subject.where)}</p>",
+        f"<nav>{nav}</nav>",
+    ]
+    for sid, title in SECTIONS:
+        body.append(
+            f'<section><h2 id="{sid}">{esc(title)}</h2>\n{guarded(builders[sid])}</section>'
+        )
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>scalar report: {esc(subject.path.name)}</title><style>{CSS}</style></head>"
+        f"<body>\n{chr(10).join(body)}\n</body></html>\n"
+    )
+
+
+def write_report(path: Path, out: Path | None = None, gif: bool = True) -> Path:
+    """Write the report of the run, seeds or experiment directory at ``path`` to ``out``
+    (default PATH/report.html) and return where it went; ValueError for any other path."""
+    subject = subject_of(Path(path))
+    target = Path(out) if out is not None else subject.path / "report.html"
+    page = report_html(subject, gif)
+    # ASCII with character references: the page reads the same whatever the locale
+    write_text_atomic(target, page.encode("ascii", "xmlcharrefreplace").decode("ascii"))
+    return target
