@@ -8,7 +8,7 @@ DEMO_GOAL ?= make_stone_pickaxe
 DEMO_FRAMES_PER_SKILL ?= 2000000
 DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 
-.PHONY: demo test lint bench clean-venv
+.PHONY: demo test test-experiments lint bench clean-venv
 
 $(BIN)/.installed: pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit("Python >= 3.11 is required, found " + sys.version.split()[0]) if sys.version_info < (3, 11) else None'
@@ -26,6 +26,9 @@ test: $(BIN)/.installed
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/pytest -q
+
+test-experiments: $(BIN)/.installed
+	SCALAR_TEST_EXPERIMENTS=all $(BIN)/pytest -q tests/experiments/test_paper_experiments.py
 
 lint: $(BIN)/.installed
 	$(BIN)/ruff check src tests benchmarks

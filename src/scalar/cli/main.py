@@ -387,11 +387,13 @@ def _register_commands() -> None:
     """``scalar plan`` and ``scalar kb`` live with the skills layer; ``baseline`` and
     ``eval`` with the run commands; ``analyze``, ``history`` and ``bench`` with the
     commands that study a run or the machine."""
-    from scalar.cli import runs_cli, skills_cli, study_cli
+    from scalar.cli import experiment_cli, report_cli, runs_cli, skills_cli, study_cli
 
     skills_cli.register(app)
     runs_cli.register(app)
     study_cli.register(app)
+    experiment_cli.register(app)
+    report_cli.register(app)
 
 
 _register_commands()
