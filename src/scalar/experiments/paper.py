@@ -149,10 +149,6 @@ def _baseline(setting: Setting, algo: str, *extra: str) -> tuple[str, ...]:
     return (*argv, *extra)
 
 
-def _with_frames(argv: tuple[str, ...], frames: int) -> tuple[str, ...]:
-    return (*argv, "--frames", str(frames))
-
-
 SHORT = {"smoke": "place_table", "cpu": "make_stone_pickaxe", "paper": "collect_diamond"}
 CRAFTAX_SHORT = {"smoke": "place_table", "cpu": "make_stone_pickaxe", "paper": "enter_dungeon"}
 
@@ -162,43 +158,31 @@ def _default_goal(setting: Setting) -> str:
 
 
 # -- the experiments --------------------------------------------------------------------
-def reset_cells(setting: Setting) -> list[Cell]:
-    """Figure 4: Frontier Checkpointing's restore probability."""
+def _sweep(setting: Setting, flag: str, values, key: str, row) -> list[Cell]:
+    """One SCALAR cell per value of ``flag`` on the default goal."""
     goal = _default_goal(setting)
     return [
-        Cell(
-            f"reset-{alpha}",
-            {"row": f"α_reset = {alpha}", "column": "SCALAR"},
-            _train(setting, goal, "--reset-prob", str(alpha)),
-        )
-        for alpha in ("0", "0.5", "0.9", "0.99")
+        Cell(f"{key}-{v}", {"row": row(v), "column": "SCALAR"}, _train(setting, goal, flag, str(v)))
+        for v in values
     ]
+
+
+def reset_cells(setting: Setting) -> list[Cell]:
+    """Figure 4: Frontier Checkpointing's restore probability."""
+    values = ("0", "0.5", "0.9", "0.99")
+    return _sweep(setting, "--reset-prob", values, "reset", lambda v: f"α_reset = {v}")
 
 
 def graduation_cells(setting: Setting) -> list[Cell]:
     """The α_grad ablation: the success rate at which a prerequisite graduates."""
-    goal = _default_goal(setting)
-    return [
-        Cell(
-            f"graduate-{alpha}",
-            {"row": f"α_grad = {alpha}", "column": "SCALAR"},
-            _train(setting, goal, "--graduate-at", alpha),
-        )
-        for alpha in ("0.1", "0.3", "0.5", "0.9")
-    ]
+    values = ("0.1", "0.3", "0.5", "0.9")
+    return _sweep(setting, "--graduate-at", values, "graduate", lambda v: f"α_grad = {v}")
 
 
 def sharing_cells(setting: Setting) -> list[Cell]:
     """How many hidden layers SCALAR-FC's experts share (paper: 1)."""
-    goal = _default_goal(setting)
-    return [
-        Cell(
-            f"shared-{k}",
-            {"row": f"{k} shared layer" + ("s" if k != 1 else ""), "column": "SCALAR"},
-            _train(setting, goal, "--shared-layers", str(k)),
-        )
-        for k in range(4)
-    ]
+    row = lambda k: f"{k} shared layer" + ("s" if k != 1 else "")  # noqa: E731
+    return _sweep(setting, "--shared-layers", range(4), "shared", row)
 
 
 def analysis_cells(setting: Setting) -> list[Cell]:
