@@ -11,6 +11,7 @@ from scalar.envs.craftax import CraftaxEnv
 from scalar.envs.vec import VecEnv
 from scalar.rl.algorithm import Algorithm, Policy, stateless
 from scalar.rl.config import PPO_CPU, PPO_PAPER, PPOConfig
+from scalar.rl.encoder import layout_name_for
 from scalar.rl.networks import ActorCritic, ActorCriticConfig
 from scalar.rl.ppo import ppo_loss
 from scalar.rl.skeleton import (
@@ -57,6 +58,7 @@ class PPOFCLearner(PPOSkeleton):
             hidden=config.hidden,
             depth=config.depth,
             value_streams=self.value_streams,
+            layout=layout_name_for(self.vec) if config.encoder == "structured" else None,
         )
         self.network = ActorCritic.from_config(self.network_config)
         self._reset_envs = jax.jit(self.vec.reset)

@@ -37,6 +37,14 @@ class PPOConfig:
     """Hidden width of the actor and critic towers."""
     depth: int = 3
     """Hidden layers per tower."""
+    encoder: str = "structured"
+    """First layer over a Craftax observation: ``structured`` (the same function and
+    parameters as ``dense``, computed from the observation's one-hot map channels;
+    ``scalar.rl.encoder``) or ``dense``."""
+
+    def __post_init__(self) -> None:
+        if self.encoder not in ("structured", "dense"):
+            raise ValueError(f"encoder must be structured or dense, not {self.encoder!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -35,6 +35,7 @@ from scalar.algos.scalar.network import FCSkillNet
 from scalar.envs.craftax import CraftaxEnv
 from scalar.envs.vec import VecEnv, replace_rows
 from scalar.rl.config import PPOConfig
+from scalar.rl.encoder import layout_name_for
 from scalar.rl.ppo import Batch, ppo_loss
 from scalar.rl.skeleton import (
     EpisodeStats,
@@ -79,8 +80,11 @@ class ScalarConfig:
         return asdict(self)
 
 
-def moe_config(scalar: ScalarConfig, obs_dim: int, num_actions: int, hidden: int) -> MoEConfig:
-    """The SCALAR-FC network a ScalarConfig describes (the one place MoEConfig is built)."""
+def moe_config(
+    scalar: ScalarConfig, obs_dim: int, num_actions: int, hidden: int, layout: str | None = None
+) -> MoEConfig:
+    """The SCALAR-FC network a ScalarConfig describes (the one place MoEConfig is built);
+    ``layout``: the observation's, for the structured first layer (None: dense)."""
     return MoEConfig(
         obs_dim=obs_dim,
         num_actions=num_actions,
@@ -90,6 +94,7 @@ def moe_config(scalar: ScalarConfig, obs_dim: int, num_actions: int, hidden: int
         shared_layers=scalar.shared_layers,
         tile=scalar.tile,
         max_active=min(scalar.max_active or scalar.max_plan, scalar.max_skills),
+        layout=layout,
     )
 
 
@@ -150,7 +155,9 @@ class ScalarLearner(PPOSkeleton):
         self.ppo, self.scalar = ppo, scalar
         vec = vec or VecEnv(env, ppo.num_envs)
         self.chain = ChainEnv(vec, scalar.max_plan)
-        self.net = self.make_net(vec, moe_config(scalar, vec.obs_dim, vec.num_actions, ppo.hidden))
+        layout = layout_name_for(vec) if ppo.encoder == "structured" else None
+        moe = moe_config(scalar, vec.obs_dim, vec.num_actions, ppo.hidden, layout)
+        self.net = self.make_net(vec, moe)
         self.network_config = self.net.moe
         """The routed experts' layout (for SCALAR-TRXL, over the transformer's features)."""
         self.compact = replace(self.network_config, max_skills=self.network_config.max_active)

@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from scalar.rl.encoder import layout_named, structured_matmul
+
 
 @dataclass(frozen=True)
 class MoEConfig:
@@ -45,6 +47,9 @@ class MoEConfig:
     max_active: int
     """Most distinct skills in one batch (bounds the routing padding). A batch with more
     distinct skills than this is routed wrongly, so the learner refuses such plans."""
+    layout: str | None = None
+    """Observation layout of the first shared layer (``scalar.rl.encoder``; None:
+    dense, as in libraries saved before it). Same function and parameters either way."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.shared_layers < self.depth:
@@ -234,8 +239,9 @@ def _expert_dense(x_tiles, layer, groups):
 def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig):
     """(logits (B, A), value (B,)) with each sample routed to its skill's expert."""
     x = obs
-    for layer in params["shared"]:
-        x = jnp.tanh(x @ layer["w"] + layer["b"])
+    for i, layer in enumerate(params["shared"]):
+        layout = layout_named(cfg.layout) if i == 0 else None
+        x = jnp.tanh(structured_matmul(x, layer["w"], layout) + layer["b"])
     skill = jnp.clip(skill.astype(jnp.int32), 0, cfg.max_skills - 1)
     slot = route(skill, cfg)
     groups = groups_of(skill, cfg)

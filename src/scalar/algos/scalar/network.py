@@ -160,4 +160,4 @@ def make_skill_net(moe: MoEConfig, backbone: BackboneConfig | None = None):
 
 def trxl_heads(moe: MoEConfig, embed: int) -> MoEConfig:
     """The experts of SCALAR-TRXL: over the transformer's features, nothing shared."""
-    return replace(moe, obs_dim=embed, shared_layers=0)
+    return replace(moe, obs_dim=embed, shared_layers=0, layout=None)
