@@ -120,3 +120,25 @@ def test_every_network_over_observations_is_unchanged_by_the_layout(game):
         apply_moe(moe_params, x, skill, moe), apply_moe(moe_params, x, skill, with_layout)
     ):
         np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_the_recurrent_baseline_is_unchanged_by_the_layout(game):
+    from scalar.algos.ppo_rnn import RecurrentActorCritic, RecurrentConfig
+
+    name, env, obs = game
+    seq = jnp.asarray(obs[:12]).reshape(3, 4, -1)
+    first = jnp.zeros((3, 4), bool).at[0].set(True)
+    cfg = RecurrentConfig(env.obs_dim, env.num_actions, hidden=16)
+    dense_net = RecurrentActorCritic.from_config(cfg)
+    structured_net = RecurrentActorCritic.from_config(
+        RecurrentConfig(**(cfg.to_dict() | {"layout": name}))
+    )
+    carry = jnp.zeros((4, 16))
+    params = dense_net.init(jax.random.PRNGKey(0), carry, seq, first)
+    assert jax.tree.map(
+        jnp.shape, structured_net.init(jax.random.PRNGKey(0), carry, seq, first)
+    ) == (jax.tree.map(jnp.shape, params))
+    for a, b in zip(
+        dense_net.apply(params, carry, seq, first), structured_net.apply(params, carry, seq, first)
+    ):
+        np.testing.assert_allclose(a, b, atol=1e-5)

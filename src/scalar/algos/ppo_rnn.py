@@ -17,7 +17,8 @@ from flax import struct
 from scalar.algos.ppo_fc import episode_of, make_vec
 from scalar.rl.algorithm import Algorithm, Policy
 from scalar.rl.config import PPO_CPU, PPO_PAPER, PPOConfig
-from scalar.rl.networks import SQRT2, dense
+from scalar.rl.encoder import ObsDense, ObsLayout, layout_name_for, layout_named
+from scalar.rl.networks import ORTHOGONAL, SQRT2, dense
 from scalar.rl.ppo import Batch, ppo_loss
 from scalar.rl.skeleton import LearnerState, PPOHyper, PPOSkeleton, Rollout, Runner, sample_action
 
@@ -30,6 +31,8 @@ class RecurrentConfig:
     num_actions: int
     hidden: int = 512
     """Width of the embedding, the GRU and the head layers."""
+    layout: str | None = None
+    """Observation layout of the embedding layer (``scalar.rl.encoder``); None: dense."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -56,22 +59,28 @@ class RecurrentActorCritic(nn.Module):
 
     num_actions: int
     hidden: int = 512
+    layout: ObsLayout | None = None
 
     @nn.compact
     def __call__(self, carry, obs, first):
-        x = nn.relu(dense(self.hidden, SQRT2)(obs))
+        # the names flax gives nn.Dense layers in this order, so checkpoints read as before
+        def layer(i, features, gain):
+            return dense(features, gain, name=f"Dense_{i}")
+
+        embed = ObsDense(self.hidden, self.layout, ORTHOGONAL(SQRT2), name="Dense_0")
+        x = nn.relu(embed(obs))
         carry, h = ResettingGRU(self.hidden, name="gru")(carry, (x, first))
-        a = nn.relu(dense(self.hidden, SQRT2)(h))
-        a = nn.relu(dense(self.hidden, SQRT2)(a))
-        c = nn.relu(dense(self.hidden, SQRT2)(h))
-        c = nn.relu(dense(self.hidden, SQRT2)(c))
-        logits = dense(self.num_actions, 0.01)(a)
-        value = dense(1, 1.0)(c)[..., 0]
+        a = nn.relu(layer(1, self.hidden, SQRT2)(h))
+        a = nn.relu(layer(2, self.hidden, SQRT2)(a))
+        c = nn.relu(layer(3, self.hidden, SQRT2)(h))
+        c = nn.relu(layer(4, self.hidden, SQRT2)(c))
+        logits = layer(5, self.num_actions, 0.01)(a)
+        value = layer(6, 1, 1.0)(c)[..., 0]
         return carry, logits, value
 
     @classmethod
     def from_config(cls, cfg: RecurrentConfig) -> RecurrentActorCritic:
-        return cls(cfg.num_actions, cfg.hidden)
+        return cls(cfg.num_actions, cfg.hidden, layout_named(cfg.layout))
 
 
 @struct.dataclass
@@ -105,7 +114,10 @@ class PPORNNLearner(PPOSkeleton):
                 "minibatches of whole sequences"
             )
         self.vec = make_vec(env, config.num_envs, vec)
-        self.network_config = RecurrentConfig(self.vec.obs_dim, self.vec.num_actions, config.hidden)
+        layout = layout_name_for(self.vec) if config.encoder == "structured" else None
+        self.network_config = RecurrentConfig(
+            self.vec.obs_dim, self.vec.num_actions, config.hidden, layout
+        )
         self.network = RecurrentActorCritic.from_config(self.network_config)
         self._reset_envs = jax.jit(self.vec.reset)
         super().__init__(config, total_frames)

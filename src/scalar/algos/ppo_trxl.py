@@ -20,6 +20,7 @@ from flax import struct
 from scalar.algos.ppo_fc import episode_of, make_vec
 from scalar.rl.algorithm import Algorithm, Policy
 from scalar.rl.config import PPOConfig
+from scalar.rl.encoder import layout_name_for
 from scalar.rl.networks import MLP
 from scalar.rl.ppo import Batch, ppo_loss
 from scalar.rl.skeleton import LearnerState, PPOHyper, PPOSkeleton, Rollout, Runner, sample_action
@@ -50,9 +51,12 @@ class TRXLConfig(PPOConfig):
     gating_bias: float = 2.0
     """Initial bias that holds each GRU gate near the identity."""
 
-    def backbone(self) -> TransformerXLConfig:
+    def backbone(self, vec=None) -> TransformerXLConfig:
+        """The transformer's sizes; over ``vec``'s observations, its embedding reads them
+        through the structured layer where ``encoder`` says so."""
+        layout = layout_name_for(vec) if vec is not None and self.encoder == "structured" else None
         return TransformerXLConfig(
-            self.embed, self.num_heads, self.num_layers, self.memory_len, self.gating_bias
+            self.embed, self.num_heads, self.num_layers, self.memory_len, self.gating_bias, layout
         )
 
 
@@ -146,7 +150,7 @@ class PPOTRXLLearner(PPOSkeleton):
     def __init__(self, env, config: TRXLConfig, total_frames: int, vec=None):
         check_trxl(config)
         self.vec = make_vec(env, config.num_envs, vec)
-        self.backbone = config.backbone()
+        self.backbone = config.backbone(self.vec)
         self.network_config = TRXLNetworkConfig(
             self.vec.obs_dim,
             self.vec.num_actions,

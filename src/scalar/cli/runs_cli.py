@@ -132,6 +132,9 @@ def baseline_cmd(
     vmap_seeds: bool = typer.Option(
         False, help="Train the --seeds in one program (vmap): what a GPU wants; N x memory."
     ),
+    devices: int = typer.Option(
+        0, help="Accelerators to split the envs over (0: all; resume uses all)."
+    ),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
@@ -164,14 +167,16 @@ def baseline_cmd(
         run = RunDir.create(out or _default_out(cfg.algo, env), cfg.to_dict())
     except RunDirError as err:
         fail(str(err))
-    _run_baseline(cfg, run, wandb=wandb)
+    _run_baseline(cfg, run, wandb=wandb, devices=devices)
 
 
-def _run_baseline(cfg, run, wandb: str | None = None, resume: bool = False) -> None:
-    _run_baselines([(cfg, run)], wandb, resume)
+def _run_baseline(
+    cfg, run, wandb: str | None = None, resume: bool = False, devices: int = 0
+) -> None:
+    _run_baselines([(cfg, run)], wandb, resume, devices)
 
 
-def _run_baselines(runs, wandb: str | None = None, resume: bool = False) -> None:
+def _run_baselines(runs, wandb: str | None = None, resume: bool = False, devices: int = 0) -> None:
     """Train one run, or several seeds of one config in one program (``--vmap-seeds``)."""
     from scalar import jaxcache
     from scalar.cli.progress import TrainProgress
@@ -195,7 +200,7 @@ def _run_baselines(runs, wandb: str | None = None, resume: bool = False) -> None
     _sigterm_as_interrupt()
     try:
         with progress:
-            train_baseline_seeds(runs, sinks, progress.update, resume=resume)
+            train_baseline_seeds(runs, sinks, progress.update, resume=resume, devices=devices)
     except KeyboardInterrupt:
         console.print(f"interrupted; checkpoint saved; resume with: scalar resume {first.path}")
         raise typer.Exit(130) from None

@@ -33,6 +33,7 @@ from scalar.rl.checkpoint import (
     write_checkpoint,
 )
 from scalar.rl.config import derive
+from scalar.rl.devices import device_count
 from scalar.rl.skeleton import check_finite
 
 
@@ -183,12 +184,14 @@ def train_baseline_seeds(
     sinks: Sequence[Sequence[Sink]] | None = None,
     progress: Callable[[dict], None] | None = None,
     resume: bool = False,
+    devices: int | None = None,
 ) -> list[dict]:
     """Train several seeds of one config in one program: their states are stacked and
     every update is ``learner.update_seeds`` (a vmap), so a GPU runs them side by side.
     Each seed keeps its own run directory, records, checkpoints and curves, as if it
     had trained alone; ``progress`` receives seed 0's records. One run is the plain
-    loop (``learner.update``)."""
+    loop (``learner.update``), with its envs split over ``devices`` accelerators
+    (None or 0: all of them; ``scalar.rl.devices``) where there are several."""
     cfgs = [cfg for cfg, _ in runs]
     base = cfgs[0]
     if any(replace(c, seed=base.seed) != base for c in cfgs):
@@ -207,6 +210,8 @@ def train_baseline_seeds(
         first_update = tracks[0].update
         if any(t.update != first_update for t in tracks):
             raise ValueError("the seeds' latest checkpoints are at different updates")
+        if len(tracks) == 1 and device_count(devices) > 1:
+            states = [learner.place(states[0], devices)]
     except Exception as err:
         for track in tracks:
             track.run.set_status("failed", error=f"{type(err).__name__}: {err}")

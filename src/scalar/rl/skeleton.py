@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from scalar.rl import devices as devices_lib
 from scalar.rl.config import Derived, PPOConfig, derive
 from scalar.rl.ppo import Batch, compute_gae
 
@@ -243,12 +244,30 @@ class PPOSkeleton:
         self.derived: Derived = derive(config, total_frames)
         self.tx = self.make_tx()
         self.trace_count = 0
+        self.mesh = None
+        """Set by ``place``: the devices the envs are split over (None: the default one)."""
         self.update = jax.jit(self._update, donate_argnums=0)
         self.update_seeds = jax.jit(jax.vmap(self._update), donate_argnums=0)
         """One update of several seeds' states stacked on a leading axis (one program)."""
 
     def make_tx(self) -> optax.GradientTransformation:
         return make_optimizer(self.config.max_grad_norm)
+
+    # -- devices ----------------------------------------------------------------------
+    def place(self, state, devices: int | None = None):
+        """``state`` over ``devices`` (None: all): the envs split, the rest replicated
+        (``scalar.rl.devices``). Later updates keep that layout."""
+        self.mesh = devices_lib.env_mesh(devices, self.config.num_envs)
+        return jax.device_put(state, self.state_layout(state))
+
+    def state_layout(self, state):
+        return devices_lib.layout(state, self.mesh, self.runner_of, self.with_runner)
+
+    def keep_layout(self, state):
+        """Inside the update: the output state laid out as ``place`` put the input."""
+        if self.mesh is None:
+            return state
+        return jax.lax.with_sharding_constraint(state, self.state_layout(state))
 
     # -- hooks with defaults ----------------------------------------------------------
     def runner_of(self, state) -> Any:
@@ -327,7 +346,8 @@ class PPOSkeleton:
         state = self.after_epochs(state, params, opt_state, batch, after_key)
         metrics = self.metrics(state, rollout, stats) | {"loss": loss._asdict(), "lr": lr}
         metrics["nonfinite"] = (~finite).astype(jnp.float32)
-        return state.replace(key=key, update_step=state.update_step + 1), metrics
+        state = state.replace(key=key, update_step=state.update_step + 1)
+        return self.keep_layout(state), metrics
 
     def anneal_horizon(self, state):
         """Updates over which the lr anneals to 0: the run's (SCALAR: the skill's budget)."""

@@ -30,6 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from scalar.rl.encoder import ObsDense, layout_named
+
 
 @dataclass(frozen=True)
 class TransformerXLConfig:
@@ -42,6 +44,9 @@ class TransformerXLConfig:
     memory_len: int = 128
     """Cached steps per layer (keys and values come from them and the current step)."""
     gating_bias: float = 2.0
+    layout: str | None = None
+    """Observation layout of the embedding (``scalar.rl.encoder``); None: dense. Same
+    function and parameters either way."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -211,7 +216,7 @@ class TransformerXL(nn.Module):
 
     def setup(self):
         cfg = self.cfg
-        self.embed = nn.Dense(cfg.embed)
+        self.embed = ObsDense(cfg.embed, layout_named(cfg.layout))
         self.layers = [
             GatedLayer(cfg.embed, cfg.num_heads, cfg.gating_bias) for _ in range(cfg.num_layers)
         ]

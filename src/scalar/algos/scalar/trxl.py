@@ -77,7 +77,7 @@ class ScalarTRXLLearner(ScalarLearner):
         super().__init__(env, ppo, scalar, frames_per_skill, vec)
 
     def make_net(self, vec, moe: MoEConfig):
-        backbone = BackboneConfig("trxl", vec.obs_dim, self.ppo.backbone().to_dict())
+        backbone = BackboneConfig("trxl", vec.obs_dim, self.ppo.backbone(vec).to_dict())
         return TRXLSkillNet(trxl_heads(moe, self.ppo.embed), backbone)
 
     # -- the rollout --------------------------------------------------------------------
