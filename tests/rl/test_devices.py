@@ -63,3 +63,17 @@ def test_two_devices_give_the_same_update_as_one(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "same update on 1 and 2 devices" in out.stdout
+
+
+def test_leaves_without_an_env_axis_are_replicated():
+    import jax
+    import jax.numpy as jnp
+
+    from scalar.rl.devices import env_mesh, layout
+
+    mesh = env_mesh(1, 8)
+    tree = {"runner": {"obs": jnp.zeros((8, 3)), "count": jnp.zeros(())}, "w": jnp.zeros((8,))}
+    shardings = layout(tree, mesh, lambda t: t["runner"], lambda t, r: t | {"runner": r})
+    assert shardings["runner"]["obs"].spec == jax.sharding.PartitionSpec("envs")
+    assert shardings["runner"]["count"].spec == jax.sharding.PartitionSpec()
+    assert shardings["w"].spec == jax.sharding.PartitionSpec()  # not in the env subtree

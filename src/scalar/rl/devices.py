@@ -42,8 +42,15 @@ def split_and_whole(mesh: Mesh) -> tuple[NamedSharding, NamedSharding]:
 
 
 def layout(tree: Any, mesh: Mesh, get_envs, put_envs) -> Any:
-    """NamedShardings for ``tree``: the subtree ``get_envs(tree)`` split over envs (put
-    back with ``put_envs(tree, subtree)``), everything else replicated."""
+    """NamedShardings for ``tree``: the leaves of the subtree ``get_envs(tree)`` split
+    on their first axis (put back with ``put_envs(tree, subtree)``), everything else
+    replicated. A leaf of that subtree with no axis, or one that does not divide over
+    the mesh, is replicated."""
     split, whole = split_and_whole(mesh)
+
+    def env_leaf(leaf):
+        shape = getattr(leaf, "shape", ())
+        return split if len(shape) >= 1 and shape[0] % mesh.size == 0 else whole
+
     whole_tree = jax.tree.map(lambda _: whole, tree)
-    return put_envs(whole_tree, jax.tree.map(lambda _: split, get_envs(whole_tree)))
+    return put_envs(whole_tree, jax.tree.map(env_leaf, get_envs(tree)))

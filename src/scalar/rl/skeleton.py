@@ -246,7 +246,7 @@ class PPOSkeleton:
         self.trace_count = 0
         self.mesh = None
         """Set by ``place``: the devices the envs are split over (None: the default one)."""
-        self.update = jax.jit(self._update, donate_argnums=0)
+        self.update = self._jitted_update = jax.jit(self._update, donate_argnums=0)
         self.update_seeds = jax.jit(jax.vmap(self._update), donate_argnums=0)
         """One update of several seeds' states stacked on a leading axis (one program)."""
 
@@ -258,6 +258,13 @@ class PPOSkeleton:
         """``state`` over ``devices`` (None: all): the envs split, the rest replicated
         (``scalar.rl.devices``). Later updates keep that layout."""
         self.mesh = devices_lib.env_mesh(devices, self.config.num_envs)
+        jitted = self._jitted_update
+
+        def update(state):
+            # a no-op for leaves already in place; moves what host-side code replaced
+            return jitted(jax.device_put(state, self.state_layout(state)))
+
+        self.update = update
         return jax.device_put(state, self.state_layout(state))
 
     def state_layout(self, state):

@@ -29,6 +29,7 @@ from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
 from scalar.planner import plan as make_plan
 from scalar.rl.config import PPOConfig, derive
+from scalar.rl.devices import device_count
 from scalar.rl.skeleton import check_finite
 from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
 from scalar.skills.compile import compile_skills, skill_index
@@ -259,6 +260,8 @@ def train_scalar(
     state = learner.init(key, table, first, cfg.reset_prob)
     if library.params is not None:
         state = state.replace(params=library.params, opt_state=learner.tx.init(library.params))
+    if device_count(None) > 1:  # the envs split over every accelerator (scalar.rl.devices)
+        state = learner.place(state)
     # frames spent: the library's skills, and on a resume also what the run spent on
     # attempts it then discarded (refined skills, the skill a crash interrupted), as its
     # last metrics record counts them; budgets and curves go on from there
