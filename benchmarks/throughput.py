@@ -44,6 +44,7 @@ def main() -> None:
         )
         print_bench(res)
         results.append(res.to_dict() | {"machine": platform.machine(), "cpus": _cpus()})
+        results[-1]["peak_device_bytes"] = _peak_bytes()
         if args.scalar:
             sres = run_scalar_bench(
                 args.env, n, args.hidden, args.steps, rounds=args.rounds, log=print
@@ -56,6 +57,15 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2))
     print(f"wrote {out}")
+
+
+def _peak_bytes() -> int | None:
+    """Peak bytes in use on the first device so far (None where the backend keeps no
+    statistics, as on the CPU)."""
+    import jax
+
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
 
 
 def _cpus() -> int:
