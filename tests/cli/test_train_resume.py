@@ -66,7 +66,7 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     while not _records(run) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert proc.poll() is None, proc.stdout.read()
-    proc.send_signal(signal.SIGKILL)  # mid-way through the second skill
+    proc.send_signal(signal.SIGKILL)  # mid-way through the second (last) skill
     proc.wait()
     before = _records(run)
     assert [r["skill"] for r in before] == ["Collect Wood"]
@@ -75,10 +75,11 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     output, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, output
     after = _records(run)
-    assert [r["skill"] for r in after] == ["Collect Wood", "Place Table", "Make Wood Pickaxe"]
+    # ephemeral substitution (the default): Make Wood Pickaxe places its own table
+    assert [r["skill"] for r in after] == ["Collect Wood", "Make Wood Pickaxe"]
     assert after[0] == before[0]  # the skill trained before the kill is intact
     status = json.loads((run / "status.json").read_text())
-    assert status["state"] == "finished" and status["skills_done"] == 3
+    assert status["state"] == "finished" and status["skills_done"] == 2
     # the frames the killed attempt spent are counted, not lost: status counts all spent
     metrics = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert status["frames"] == metrics[-1]["frames"]
@@ -89,7 +90,7 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     result = runner.invoke(app, ["eval", str(run), "--episodes", "4", "--max-steps", "60"])
     assert result.exit_code == 0, result.output
     report = json.loads((run / "eval.json").read_text())
-    assert report["goal"] == "make_wood_pickaxe" and len(report["step_success"]) == 3
+    assert report["goal"] == "make_wood_pickaxe" and len(report["step_success"]) == 2
     assert report["policy"] == ("scalar-trxl" if backbone else "scalar")
     assert set(report["goal_success"]) == {"rate", "se"}
 
