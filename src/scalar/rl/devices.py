@@ -1,6 +1,6 @@
 """One run over several accelerators: the envs split over a 1-D device mesh.
 
-The learner state is placed once (:func:`place`): every leaf of the env runner, whose
+The learner state is placed once (``PPOSkeleton.place``): every leaf of the env runner, whose
 leading axis is the env axis, is sharded over the mesh's ``envs`` axis; everything else
 (parameters, optimiser moments, keys, counters) is replicated. The jitted update then
 runs as one SPMD program (XLA's partitioner, ``jax.sharding``): each device steps its
