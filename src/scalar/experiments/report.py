@@ -11,9 +11,6 @@ note; nothing read from disk reaches the page unescaped.
 
 from __future__ import annotations
 
-import base64
-import io
-import json
 import os
 import platform
 from collections.abc import Callable
@@ -23,6 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from scalar.experiments.episode import BLOCK_PIXELS, baseline_episode, scalar_episode
+from scalar.experiments.report_curves import curve_pngs
+from scalar.experiments.report_html import img, markdown_html, note, pct, pre_json, table
 from scalar.experiments.report_io import (
     Skip,
     esc,
@@ -35,8 +34,6 @@ from scalar.experiments.report_io import (
 from scalar.experiments.rundir import write_text_atomic
 from scalar.experiments.skill_graph import skill_graph_svg
 
-MAX_SERIES = 8
-"""Evaluation series drawn at most (a baseline's achievements, the most reached)."""
 EVIDENCE_CHARS = 200_000
 """An evidence text longer than this is cut (the page stays openable)."""
 
@@ -100,63 +97,6 @@ def _first_scalar_cell(exp_dir: Path) -> tuple[Path | None, str]:
 def is_scalar(run: Path) -> bool:
     config = read_json(run / "config.json")
     return str(config.get("algo", "")).lower() == "scalar"
-
-
-# -- HTML pieces --------------------------------------------------------------------------
-
-
-def note(text: str) -> str:
-    return f'<p class="note">{esc(text)}</p>'
-
-
-def pre_json(data: Any) -> str:
-    return f"<pre>{esc(json.dumps(data, indent=2, default=str))}</pre>"
-
-
-def table(header: list[str], rows: list[list[Any]]) -> str:
-    """An HTML table, every cell escaped."""
-    head = "".join(f"<th>{esc(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def markdown_html(text: str) -> str:
-    """table.md as HTML: pipe tables as tables, ``#`` lines as headings, the rest as
-    paragraphs (all that table.md holds)."""
-    out, block = [], []
-
-    def flush() -> None:
-        rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in block]
-        rows = [r for r in rows if not all(c and set(c) <= set("-: ") for c in r)]
-        if rows:
-            width = max(len(r) for r in rows)
-            out.append(table(rows[0], [r + [""] * (width - len(r)) for r in rows[1:]]))
-        block.clear()
-
-    for line in text.splitlines():
-        if line.strip().startswith("|"):
-            block.append(line)
-            continue
-        flush()
-        if line.startswith("#"):
-            out.append(f"<h3>{esc(line.lstrip('#').strip())}</h3>")
-        elif line.strip():
-            out.append(f"<p>{esc(line.strip())}</p>")
-    flush()
-    return "\n".join(out)
-
-
-def data_uri(data: bytes, mime: str) -> str:
-    return f"data:{mime};base64,{base64.b64encode(data).decode('ascii')}"
-
-
-def img(data: bytes, mime: str, alt: str, css: str = "") -> str:
-    style = f' class="{css}"' if css else ""
-    return f'<img{style} alt="{esc(alt)}" src="{data_uri(data, mime)}">'
-
-
-def pct(rate: Any) -> str:
-    return "—" if not isinstance(rate, int | float) else f"{100 * rate:.1f}"
 
 
 # -- 1. config and hardware ------------------------------------------------------------
@@ -280,96 +220,6 @@ def _seeds_rates_html(result: dict) -> str:
     return f"<p>{esc(head)}</p>" + table(
         ["rate", "mean", "SE", "IQM", "IQM 95% CI", "per seed"], rows
     )
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def figure_png(fig) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
-    _plt().close(fig)
-    return buffer.getvalue()
-
-
-def eval_points(records: list[dict]) -> dict[str, list[tuple[float, float, float]]]:
-    """(frames, rate, se) per series of evals.jsonl: the goal for SCALAR, else every
-    achievement that was ever reached."""
-    series: dict[str, list[tuple[float, float, float]]] = {}
-    for r in records:
-        frames = r.get("frames")
-        if not isinstance(frames, int | float):
-            continue
-        rates = {"goal": r["goal_success"]} if isinstance(r.get("goal_success"), dict) else {}
-        if not rates and isinstance(r.get("achievements"), dict):
-            rates = r["achievements"]
-        for name, rate in rates.items():
-            if isinstance(rate, dict) and isinstance(rate.get("rate"), int | float):
-                series.setdefault(name, []).append((frames, rate["rate"], rate.get("se") or 0.0))
-    reached = {k: v for k, v in series.items() if max(p[1] for p in v) > 0 or k == "goal"}
-    best = sorted(reached, key=lambda k: -max(p[1] for p in reached[k]))[:MAX_SERIES]
-    return {k: reached[k] for k in best}
-
-
-def training_points(records: list[dict]) -> tuple[str, dict[str, list[tuple[float, float]]]]:
-    """(what, points per series) of metrics.jsonl: success per skill in training
-    (SCALAR) or the mean episode return (baselines)."""
-    key = "success_rate" if any("success_rate" in r for r in records) else "return_mean"
-    series: dict[str, list[tuple[float, float]]] = {}
-    for r in records:
-        if isinstance(r.get("frames"), int | float) and isinstance(r.get(key), int | float):
-            series.setdefault(str(r.get("skill", key)), []).append((r["frames"], r[key]))
-    return key, series
-
-
-def draw_curves(ax, panel: str, label: str, records: list[dict]) -> tuple[int, str]:
-    """Draw one run's series of ``panel`` (eval or train); (series drawn, y label)."""
-    if panel == "eval":
-        series = eval_points(records)
-        for name, pts in series.items():
-            x, y, se = zip(*pts)
-            pct_y, pct_se = [100 * v for v in y], [100 * s for s in se]
-            ax.errorbar(x, pct_y, pct_se, label=f"{label} {name}".strip(), capsize=2)
-        return len(series), "success (%)"
-    key, by_skill = training_points(records)
-    scale = 100 if key == "success_rate" else 1
-    for name, pts in by_skill.items():
-        x, y = zip(*pts)
-        ax.plot(x, [scale * v for v in y], ".-", ms=3, label=f"{label} {name}".strip())
-    return len(by_skill), "training success (%)" if scale == 100 else "episode return"
-
-
-def curve_pngs(runs: list[tuple[str, Path]]) -> list[str]:
-    """Two figures over the (label, run) pairs: fresh-world evaluations (evals.jsonl) and
-    training (metrics.jsonl); a run without the file gets a note instead."""
-    plt, parts = _plt(), []
-    for name, panel, title in (
-        ("evals.jsonl", "eval", "fresh-world evaluations (evals.jsonl)"),
-        ("metrics.jsonl", "train", "training (metrics.jsonl)"),
-    ):
-        fig, ax = plt.subplots(figsize=(7, 3.2))
-        drawn, ylabel = 0, ""
-        for label, run in runs:
-            try:
-                records = read_jsonl(run / name)
-            except Skip as err:
-                parts.append(note(f"{label}: {err}" if label else str(err)))
-                continue
-            count, ylabel = draw_curves(ax, panel, label, records)
-            drawn += count
-        if drawn:
-            ax.set(xlabel="frames", ylabel=ylabel, title=title)
-            ax.legend(fontsize=7, ncol=2)
-            parts.append(img(figure_png(fig), "image/png", title))
-        else:
-            plt.close(fig)
-    return parts
 
 
 def curves_section(subject: Subject) -> str:
