@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 
 
-def _plt():
+def headless_pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,12 +31,12 @@ def _save(fig, exp_dir: Path, name: str) -> list[str]:
         path = folder / f"{name}.{ext}"
         fig.savefig(path, dpi=120, bbox_inches="tight")
         paths.append(str(path.relative_to(exp_dir)))
-    _plt().close(fig)
+    headless_pyplot().close(fig)
     return paths
 
 
 def success_bars(results: dict, exp_dir: Path) -> list[str]:
-    plt = _plt()
+    plt = headless_pyplot()
     bars = [
         (f"{c['labels']['row']}\n{col}", v["mean"], v["se"])
         for c in results["cells"]
@@ -68,7 +68,7 @@ def _mean_curve(curves: list[list[tuple[int, float]]]):
 
 
 def training_curves(results: dict, exp_dir: Path) -> list[str]:
-    plt = _plt()
+    plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     drawn = 0
     for cell in results["cells"]:
@@ -100,7 +100,7 @@ def frames_on_target_bars(results: dict, exp_dir: Path) -> list[str]:
     cells = [c for c in results["cells"] if c.get("frames_on_target")]
     if not cells:
         return []
-    plt = _plt()
+    plt = headless_pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(7.5, 3.0))
     names = [c["labels"]["row"] for c in cells]
     on = [c["frames_on_target"] for c in cells]
@@ -118,7 +118,7 @@ def resource_bars(results: dict, exp_dir: Path) -> list[str]:
     cell = next((c for c in results["cells"] if c.get("resources")), None)
     if cell is None:
         return []
-    plt = _plt()
+    plt = headless_pyplot()
     prior, after = cell["resources"]["prior"], cell["resources"]["after"]
     items = sorted(set(prior) | set(after))
     fig, ax = plt.subplots(figsize=(max(4.0, 0.8 * len(items)), 3.0))
@@ -139,7 +139,7 @@ def table_figure(results: dict, exp_dir: Path) -> list[str]:
     header, rows = table(results)
     if not rows:
         return []
-    plt = _plt()
+    plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(1.6 * len(header), 0.35 * (len(rows) + 2)))
     ax.axis("off")
     ax.table(cellText=rows, colLabels=header, loc="center").auto_set_font_size(True)

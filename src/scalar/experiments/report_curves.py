@@ -5,20 +5,12 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+from scalar.experiments.figures import headless_pyplot as _plt
 from scalar.experiments.report_html import img, note
 from scalar.experiments.report_io import Skip, read_jsonl
 
 MAX_SERIES = 8
 """Evaluation series drawn at most (a baseline's achievements, the most reached)."""
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def figure_png(fig) -> bytes:
