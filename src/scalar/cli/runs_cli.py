@@ -52,6 +52,7 @@ def _baseline_config(
     recipes=None,
     eval_every=None,
     eval_episodes=256,
+    updates_per_call=0,
 ):
     """Resolve the flags into a BaselineRunConfig, or fail with one line.
 
@@ -83,6 +84,8 @@ def _baseline_config(
         fail(f"--eval-every must be >= 0 (0: no curves), got {eval_every}")
     if eval_episodes < 1:
         fail(f"--eval-episodes must be >= 1, got {eval_episodes}")
+    if updates_per_call < 0:
+        fail(f"--updates-per-call must be >= 0 (0: auto), got {updates_per_call}")
     try:
         overrides = dict(parse_setting(algorithm.config_type, s) for s in settings)
         config = algorithm.preset(preset, num_envs=num_envs, hidden=hidden, **overrides)
@@ -99,6 +102,7 @@ def _baseline_config(
         checkpoint_every=checkpoint_every or max(1, round(CHECKPOINT_FRAMES / per_update)),
         eval_every=default_eval_every(frames) if eval_every is None else eval_every,
         eval_episodes=eval_episodes,
+        updates_per_call=updates_per_call,
     )
 
 
@@ -135,6 +139,11 @@ def baseline_cmd(
     devices: int = typer.Option(
         0, help="Accelerators to split the envs over (0: all; resume uses all)."
     ),
+    updates_per_call: int = typer.Option(
+        0,
+        help="Updates per jitted call, metrics kept on device between them "
+        "(0: 1 on the CPU, 8 on an accelerator).",
+    ),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
@@ -153,6 +162,7 @@ def baseline_cmd(
         parse_recipes(recipes, env),
         eval_every,
         eval_episodes,
+        updates_per_call,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

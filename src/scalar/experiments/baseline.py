@@ -32,6 +32,7 @@ from scalar.rl.checkpoint import (
     state_dict,
     write_checkpoint,
 )
+from scalar.rl.chunk import auto_updates_per_call
 from scalar.rl.config import derive
 from scalar.rl.devices import device_count
 from scalar.rl.skeleton import check_finite
@@ -57,6 +58,9 @@ class BaselineRunConfig:
     eval_every: int = 0
     """Frames between evaluations on fresh worlds (evals.jsonl, the curves); 0: none."""
     eval_episodes: int = 256
+    updates_per_call: int = 0
+    """Updates per jitted call (``scalar.rl.chunk``); 0: 1 on the CPU, 8 on an
+    accelerator. Records, checkpoints and curve points keep their own granularity."""
 
     @property
     def algorithm(self) -> Algorithm:
@@ -74,6 +78,7 @@ class BaselineRunConfig:
             "keep_checkpoints": self.keep_checkpoints,
             "eval_every": self.eval_every,
             "eval_episodes": self.eval_episodes,
+            "updates_per_call": self.updates_per_call,
             "derived": asdict(derive(self.config, self.frames)),
         }
 
@@ -95,6 +100,7 @@ class BaselineRunConfig:
                 keep_checkpoints=int(d.get("keep_checkpoints", 2)),
                 eval_every=int(d.get("eval_every", 0)),
                 eval_episodes=int(d.get("eval_episodes", 256)),
+                updates_per_call=int(d.get("updates_per_call", 0)),
             )
         except KeyError as err:
             raise ValueError(f"config.json: missing field {err}") from None
@@ -218,20 +224,41 @@ def train_baseline_seeds(
         raise
     single = len(tracks) == 1
     state = states[0] if single else jax.tree.map(lambda *x: jnp.stack(x), *states)
-    step = learner.update if single else learner.update_seeds
     seed_state = (lambda k: state) if single else (lambda k: _pick(state, k))
+    per_call = auto_updates_per_call(base.updates_per_call)
+    for track in tracks:
+        track.per_call = per_call
+    if per_call == 1:
+        step = learner.update if single else learner.update_seeds
+    else:
+        many = learner.updates(per_call, seeds=not single)
     update = first_update
     try:
-        for update in range(first_update + 1, derived.num_updates + 1):
-            state, metrics = step(state)
+        while update < derived.num_updates:
+            start = update
+            t0 = time.perf_counter()
+            if per_call == 1:
+                state, metrics = step(state)
+                count, update = 1, start + 1
+            else:
+                # the first call compiles and runs one update, so compile_s stays that
+                count = 1 if start == first_update else per_call
+                count = min(count, *(track.updates_to_stop(start) for track in tracks))
+                state, metrics = many(state, jnp.int32(count))
+                update = start + count
             metrics = jax.device_get(metrics)
-            for track in tracks:  # the first update's wall time is the compile's, for all
+            if per_call == 1:  # the shape a multi-update call returns: (count, ...)
+                metrics = jax.tree.map(lambda x: np.expand_dims(x, 0 if single else 1), metrics)
+            t1 = time.perf_counter()
+            for track in tracks:  # the first call's wall time is the compile's, for all
                 track.compiled()
-            for k, track in enumerate(tracks):
-                m = metrics if single else jax.tree.map(lambda x, k=k: x[k], metrics)
-                record = track.after_update(update, m, lambda k=k: seed_state(k))
-                if record is not None and progress and k == 0:
-                    progress(record)
+            for j in range(count):
+                now = t0 + (t1 - t0) * (j + 1) / count  # the call's time, spread evenly
+                for k, track in enumerate(tracks):
+                    m = jax.tree.map(lambda x, k=k, j=j: x[j] if single else x[k, j], metrics)
+                    record = track.after_update(start + 1 + j, m, lambda k=k: seed_state(k), now)
+                    if record is not None and progress and k == 0:
+                        progress(record)
     except KeyboardInterrupt:
         for k, track in enumerate(tracks):
             track.checkpoint(seed_state(k), update)
@@ -261,6 +288,7 @@ class _Track:
         self.update = 0
         self.compile_s = None
         self.prior_wall = 0.0
+        self.per_call = 1
 
     def start(self, state, resume: bool):
         run, derived = self.run, self.derived
@@ -294,8 +322,20 @@ class _Track:
     def wall(self) -> float:
         return self.prior_wall + time.perf_counter() - self.start_time
 
-    def after_update(self, update: int, metrics: dict, state_of) -> dict | None:
-        """Book one update; returns its record when one is logged."""
+    def updates_to_stop(self, update: int) -> int:
+        """Updates from ``update`` to the next one whose state the host needs (a
+        checkpoint, a curve point, the last update): where a multi-update call ends."""
+        cfg, derived = self.cfg, self.derived
+        stops = [derived.num_updates - update, cfg.checkpoint_every - update % cfg.checkpoint_every]
+        if self.curves.on:
+            due = -(-self.curves.next // derived.frames_per_update)  # first update at or past
+            stops.append(max(1, due - update))
+        return max(1, min(stops))
+
+    def after_update(
+        self, update: int, metrics: dict, state_of, now: float | None = None
+    ) -> dict | None:
+        """Book one update (``now``: when it finished); returns its record when logged."""
         cfg, derived = self.cfg, self.derived
         check_finite(metrics, update)
         self.update = update
@@ -304,7 +344,7 @@ class _Track:
         record = None
         last = update == derived.num_updates
         if update % cfg.log_every == 0 or last:
-            now = time.perf_counter()
+            now = time.perf_counter() if now is None else now
             record = {
                 "update": update,
                 "frames": frames,
@@ -365,5 +405,6 @@ class _Track:
         self.status(
             "finished",
             compilations=self.learner.trace_count,
+            updates_per_call=self.per_call,
             sps_after_compile=steady / train_s if train_s > 0 and steady > 0 else None,
         )

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from scalar.rl.chunk import MultiUpdate
 from scalar.rl.config import Derived, derive
 from scalar.rl.q_learning import QConfig, check_config, epsilon, make_q_optimizer
 from scalar.rl.skeleton import (
@@ -63,7 +64,7 @@ def with_batch_stats(variables: dict, params: Any, batch_stats: Any) -> dict:
     return out
 
 
-class QSkeleton:
+class QSkeleton(MultiUpdate):
     """The one PQN update. Subclasses implement ``step``, ``batch`` and ``loss``.
 
     - ``step(state, runner, key, eps) -> (runner, QRollout of one step, stats)``.

@@ -22,6 +22,7 @@ import optax
 from flax import struct
 
 from scalar.rl import devices as devices_lib
+from scalar.rl.chunk import MultiUpdate
 from scalar.rl.config import Derived, PPOConfig, derive
 from scalar.rl.ppo import Batch, compute_gae
 
@@ -218,7 +219,7 @@ def flatten_steps(tree: Any) -> Any:
     return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
 
 
-class PPOSkeleton:
+class PPOSkeleton(MultiUpdate):
     """The one PPO update. Subclasses implement ``step``, ``bootstrap`` and ``loss``.
 
     Hooks and their defaults:
