@@ -7,6 +7,8 @@ BIN := $(VENV)/bin
 DEMO_GOAL ?= make_stone_pickaxe
 DEMO_FRAMES_PER_SKILL ?= 2000000
 DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
+# pytest-xdist workers: compilations are single-threaded, so 2 workers keep 2 cores busy
+TEST_WORKERS ?= 2
 
 .PHONY: demo test test-experiments lint bench clean-venv
 
@@ -25,7 +27,7 @@ demo: $(BIN)/.installed
 test: $(BIN)/.installed
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/ruff format --check src tests benchmarks
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 test-experiments: $(BIN)/.installed
 	SCALAR_TEST_EXPERIMENTS=all $(BIN)/pytest -q tests/experiments/test_paper_experiments.py

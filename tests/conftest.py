@@ -13,6 +13,12 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# Tests run tiny programs a few updates long: XLA's optimisation passes cost them more
+# compile time than they save in running (a tiny SCALAR update compiles in 34 s instead
+# of 59 s), and the CLI processes the tests start inherit the setting. Benchmarks and
+# real runs keep every optimisation. SCALAR_TEST_OPTIMIZE=1 turns them back on.
+if os.environ.get("SCALAR_TEST_OPTIMIZE") != "1":
+    os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import ipaddress  # noqa: E402
 import socket  # noqa: E402

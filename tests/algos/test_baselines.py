@@ -25,6 +25,9 @@ BASELINES = names("baseline")
 TINY = {"num_envs": 8, "hidden": 16, "num_steps": 16, "num_minibatches": 2}
 EXTRA = {"ppo-trxl": {"embed": 16, "num_heads": 2, "memory_len": 8, "window_grad": 8}}
 """Settings beyond TINY that an algorithm needs at these sizes."""
+FRAMES = 12 * 8 * 16
+"""12 updates. The crash test and the kill test train the same program (the frames set
+the learning-rate anneal, a constant in it), so the second finds it compiled."""
 
 
 def test_every_registry_entry_loads_with_paper_and_cpu_presets():
@@ -61,7 +64,7 @@ def test_a_crash_marks_the_run_failed_and_resume_restores_the_saved_state(algo, 
     algorithm = get_algorithm(algo)
     config = algorithm.preset("cpu", **TINY, **EXTRA.get(algo, {}))
     cfg = BaselineRunConfig(
-        algo, EnvConfig("classic"), config, frames=4 * 8 * 16, seed=1, checkpoint_every=2
+        algo, EnvConfig("classic"), config, frames=FRAMES, seed=1, checkpoint_every=2
     )
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
 
@@ -112,7 +115,7 @@ class _Jsonl:
 @pytest.mark.parametrize("algo", BASELINES)
 def test_sigkill_then_resume(algo, tmp_path):
     out = tmp_path / algo
-    flags = f"--frames {12 * 8 * 16} --num-envs 8 --hidden 16 --set num_steps=16"
+    flags = f"--frames {FRAMES} --num-envs 8 --hidden 16 --set num_steps=16"
     flags += f" --set num_minibatches=2 --checkpoint-every 2 --log-every 1 --out {out}"
     flags += " --eval-every 0"  # curves and their resume: tests/cli/test_curves.py
     flags += "".join(f" --set {k}={v}" for k, v in EXTRA.get(algo, {}).items())

@@ -38,7 +38,7 @@ TINY_TRXL = [
     "--backbone",
     "trxl",
     *("--set", "embed=16", "--set", "num_heads=2", "--set", "memory_len=16"),
-    *("--set", "window_grad=32", "--set", "num_minibatches=2"),
+    *("--set", "window_grad=16", "--set", "num_minibatches=2"),
 ]
 
 
@@ -50,7 +50,9 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
         "--goal",
         "make_wood_pickaxe",
         "--frames-per-skill",
-        "30720",
+        "2048",  # 16 updates of 8 envs x 16 steps: a kill lands inside the second skill
+        "--set",
+        "num_steps=16",
         "--no-analysis",
         "--graduate-at",
         "1.0",
