@@ -215,3 +215,15 @@ def test_resume_refuses_a_run_another_process_owns(tmp_path):
         assert len([line for line in result.output.splitlines() if line.strip()]) == 1
     finally:
         owner.release()
+
+
+def test_into_a_pipe_long_lines_stay_whole():
+    """nohup, CI and cluster logs: a plan longer than 80 columns is one line, not two."""
+    import subprocess
+    import sys
+
+    plan = "plan: " + " → ".join(["Collect Wood(7)", "Make Wood Pickaxe(1)"] * 4)
+    code = f"from scalar.cli.common import console; console.print({plan!r})"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.splitlines() == [plan]

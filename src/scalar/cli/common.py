@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from datetime import datetime
 from pathlib import Path
 from typing import NoReturn
@@ -11,7 +12,9 @@ from rich.console import Console
 
 from scalar.symbolic.registry import ENV_NAMES
 
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=not sys.stderr.isatty())
+"""Into a file or a pipe (nohup, CI, a cluster job's log) a long line (a plan, a
+progress line) stays one line instead of being cut at rich's default 80 columns."""
 
 
 def fail(message: str) -> NoReturn:
