@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 Update = Callable[[Any], tuple[Any, dict]]
+"""A pure update: state -> (state, metrics)."""
 
 
 def auto_updates_per_call(requested: int) -> int:
@@ -69,14 +70,12 @@ class MultiUpdate:
             many = scan_updates(self._update, k, self._metric_shapes)
             if seeds:
                 many = jax.vmap(many, in_axes=(0, None))
-            jitted = jax.jit(many, donate_argnums=0)
-            mesh_of = getattr(self, "state_layout", None)
-            if not seeds and getattr(self, "mesh", None) is not None and mesh_of is not None:
+            call = jax.jit(many, donate_argnums=0)
+            if not seeds and getattr(self, "mesh", None) is not None:
+                jitted = call
 
-                def placed(state, count, jitted=jitted):
+                def call(state, count):  # placed by ``place``: restore what the host replaced
                     return jitted(jax.device_put(state, self.state_layout(state)), count)
 
-                cache[(k, seeds)] = placed
-            else:
-                cache[(k, seeds)] = jitted
+            cache[(k, seeds)] = call
         return cache[(k, seeds)]
