@@ -1,4 +1,5 @@
-"""Optimistic resets and episode logging of the batched env."""
+"""Resets (optimistic, and from the reserve of fresh worlds) and episode logging of the
+batched env."""
 
 import jax
 import jax.numpy as jnp
@@ -33,14 +34,15 @@ def test_merge_resets_gives_every_finished_env_a_pool_world(done):
         assert len({int(out["x"][i]) for i in range(6) if done[i]}) == int(done.sum())
 
 
-@pytest.fixture(scope="module")
-def vec(classic_env):
-    v = VecEnv(classic_env, num_envs=8, reset_ratio=4)  # pool of 2 fresh worlds per step
+@pytest.fixture(scope="module", params=[0, 4], ids=["optimistic", "reserve"])
+def vec(classic_env, request):
+    # batches of 2 fresh worlds; reserve 0: a batch every step, 4: a ring of 4 worlds
+    v = VecEnv(classic_env, num_envs=8, reset_ratio=4, reset_reserve=request.param)
     return v, jax.jit(v.reset), jax.jit(v.step)
 
 
 @pytest.mark.parametrize("killed", [[5], [1, 3, 6], list(range(8))])
-def test_optimistic_resets_leave_every_env_valid(vec, classic_env, killed):
+def test_resets_leave_every_env_valid(vec, classic_env, killed):
     v, reset, step = vec
     vs = reset(jax.random.PRNGKey(0))
     for t in range(3):
@@ -82,3 +84,73 @@ def test_replace_rows_takes_masked_rows_from_source(mask):
     want = np.where(np.asarray(mask), -np.arange(5) - 1, np.arange(5))
     assert out["a"].tolist() == want.tolist()
     assert out["b"][:, 0].tolist() == np.asarray(mask, float).tolist()
+
+
+class ToyVec(VecEnv):
+    """The reserve's bookkeeping over toy worlds: each world is a random id."""
+
+    def __init__(self, num_envs: int, batch: int, size: int):
+        self.num_envs, self.num_resets, self.reserve_size = num_envs, batch, size
+
+    def _fresh(self, key, count):
+        ids = jax.random.randint(key, (count,), 1, 2**30)
+        return {"id": ids}, {"id2": 2 * ids}
+
+
+def toy_start(v: ToyVec, key):
+    from scalar.envs.vec import ResetReserve
+
+    states, seen = v._fresh(key, v.reserve_size)
+    zero = jnp.zeros((), jnp.int32)
+    size = jnp.full((), v.reserve_size, jnp.int32)
+    return ResetReserve(states, seen, zero, size, size, zero)
+
+
+def test_reserve_hands_out_each_world_once_and_shares_only_past_its_stock():
+    v = ToyVec(num_envs=8, batch=2, size=4)
+    renew = jax.jit(v.renew)
+    reserve = toy_start(v, jax.random.PRNGKey(0))
+    ring = [int(i) for i in reserve.env_state["id"]]
+    stepped = ({"id": -jnp.arange(1, 9)}, {"id2": -2 * jnp.arange(1, 9)})
+
+    def step(key, done):
+        nonlocal reserve
+        (states, seen), reserve = renew(jax.random.PRNGKey(key), reserve, jnp.array(done), stepped)
+        ids = [int(i) for i in states["id"]]
+        assert [2 * i for i in ids] == [int(i) for i in seen["id2"]]  # rows move together
+        return ids
+
+    # two finish: they take the first two worlds, the others keep their state
+    ids = step(1, [1, 0, 1, 0, 0, 0, 0, 0])
+    assert (ids[0], ids[2]) == (ring[0], ring[1]) and ids[1] == -2 and ids[7] == -8
+    assert (int(reserve.head), int(reserve.count), int(reserve.shared)) == (2, 2, 0)
+    assert int(reserve.generated) == 4  # the ring was full: nothing generated
+    # none finish: a batch of 2 fits, so it is generated
+    step(2, [0] * 8)
+    assert (int(reserve.count), int(reserve.generated)) == (4, 6)
+    # all 8 finish: the 4 unused worlds go to the first 4, the next 4 share them
+    ids = step(3, [1] * 8)
+    assert ids[:4] == ring[2:] + [int(i) for i in reserve.env_state["id"][:2]]
+    assert ids[4:] == ids[:4]
+    assert (int(reserve.count), int(reserve.shared)) == (0, 4)
+    # an empty ring is refilled before anyone takes from it
+    ids = step(4, [0, 1, 0, 0, 0, 0, 0, 0])
+    assert ids[1] not in ring and ids[1] > 0
+    assert (int(reserve.count), int(reserve.generated), int(reserve.shared)) == (1, 8, 4)
+
+
+def test_reserve_over_many_steps_gives_every_episode_its_own_world():
+    v = ToyVec(num_envs=16, batch=2, size=8)
+    renew = jax.jit(v.renew)
+    reserve = toy_start(v, jax.random.PRNGKey(0))
+    stepped = ({"id": jnp.zeros(16, jnp.int32)}, {"id2": jnp.zeros(16, jnp.int32)})
+    rng = np.random.default_rng(0)
+    handed = []
+    for t in range(300):
+        done = rng.random(16) < 0.05  # about 0.8 finish per step; a batch holds 2
+        (states, _), reserve = renew(jax.random.PRNGKey(t), reserve, jnp.array(done), stepped)
+        handed += [int(i) for i in np.asarray(states["id"])[done]]
+    assert int(reserve.shared) == 0 and len(set(handed)) == len(handed)
+    assert int(reserve.generated) - int(reserve.count) == len(handed)
+    # about one world generated per episode, not a batch per step (600)
+    assert int(reserve.generated) <= len(handed) + 8 + 2

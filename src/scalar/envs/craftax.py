@@ -40,7 +40,11 @@ class EnvConfig:
     k_nearest: int = 2
     """How many nearest instances per block/mob type enter the observation."""
     reset_ratio: int = 16
-    """Optimistic resets: one fresh world per this many envs per step (batch wrapper)."""
+    """Fresh worlds are generated in batches of one per this many envs (batch wrapper)."""
+    reset_reserve: int = 4
+    """A reserve of one fresh world per this many envs, refilled a batch at a time when
+    it has room; 0: no reserve, a batch every step (Craftax_Baselines' optimistic
+    resets). See ``scalar.envs.vec``."""
     recipes: Recipes | None = None
     """Crafting and placing recipes that differ from the game's (``scalar.envs.recipes``);
     None: the game's own. config.json holds them as ``Recipes.to_dict()``."""
@@ -50,9 +54,25 @@ class EnvConfig:
             raise ValueError(f"unknown env {self.name!r}; choose one of {', '.join(ENV_NAMES)}")
         if self.radius < 1 or self.k_nearest < 1 or self.reset_ratio < 1:
             raise ValueError("radius, k_nearest and reset_ratio must be >= 1")
+        if self.reset_reserve < 0:
+            raise ValueError("reset_reserve must be >= 0")
         if self.recipes is not None and not isinstance(self.recipes, Recipes):
             # from config.json; a RecipeError (a ValueError) names the bad field
             object.__setattr__(self, "recipes", recipes_from_dict(self.recipes, self.name))
+
+    @staticmethod
+    def recorded(d):
+        """config.json's env object with the fields older runs lack set to what they
+        ran with: a run recorded before the reserve existed keeps optimistic resets,
+        so that it resumes with the state it saved."""
+        if isinstance(d, dict):
+            d = {"reset_reserve": 0, **d}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EnvConfig:
+        """From config.json (see ``recorded``)."""
+        return cls(**cls.recorded(d))
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -1,10 +1,22 @@
-"""Batched Craftax with optimistic resets and episode logging (jittable).
+"""Batched Craftax with cheap resets and episode logging (jittable).
 
-Optimistic resets (as in Craftax_Baselines): each step generates a small pool of
-``num_envs // reset_ratio`` fresh worlds and hands them to the envs that just
-finished. World generation is the expensive part of Craftax, so this costs a
-sixteenth of auto-resetting every env. When more envs finish than the pool
-holds, finished envs share pool worlds (k-th finished env gets world k mod pool).
+World generation is the expensive part of Craftax: a fresh world costs more than
+several steps of an env. Two ways to hand fresh worlds to the envs that finish:
+
+* **Optimistic resets** (Craftax_Baselines; ``reset_reserve=0``): every step
+  generates ``num_envs // reset_ratio`` fresh worlds and hands them to the envs that
+  just finished. When more envs finish than that, finished envs share worlds (k-th
+  finished env gets world k mod pool). Most of these worlds are thrown away: at a
+  typical episode length of a few hundred steps, a few envs in a thousand finish
+  per step.
+* **A reserve of fresh worlds** (the default): a ring of ``num_envs //
+  reset_reserve`` worlds generated ahead of need. A batch of ``num_envs //
+  reset_ratio`` worlds is generated only on the steps where the ring has room for
+  it, so about one world is generated per episode, and a burst of finishes draws
+  on the ring. Finished envs take unused worlds in order; only when more finish
+  than the ring holds do they share, as above. Every world is an independent
+  draw of the generator, so a world that waited in the ring is as fresh as a new
+  one. ``ResetReserve`` counts the worlds generated and the resets that shared.
 """
 
 from __future__ import annotations
@@ -19,6 +31,18 @@ from scalar.envs.craftax import CraftaxEnv, Observed
 
 
 @struct.dataclass
+class ResetReserve:
+    """Fresh worlds generated ahead of need: a ring of P slots (see the module doc)."""
+
+    env_state: Any  # Craftax EnvState with leaves (P, ...)
+    seen: Any  # Observed of those states, leaves (P, ...)
+    head: jnp.ndarray  # () int32: the first unused slot
+    count: jnp.ndarray  # () int32: unused worlds, from head on (mod P)
+    generated: jnp.ndarray  # () int32: worlds generated since the reset
+    shared: jnp.ndarray  # () int32: resets since then that got a world already handed out
+
+
+@struct.dataclass
 class VecEnvState:
     """State of N envs: the Craftax states plus what we derive and log."""
 
@@ -27,6 +51,7 @@ class VecEnvState:
     z: jnp.ndarray  # (N, D) symbolic state phi(s)
     episode_return: jnp.ndarray  # (N,) running return of the current episode
     episode_length: jnp.ndarray  # (N,) int32 steps in the current episode
+    reserve: ResetReserve | None = None  # None: optimistic resets (no reserve)
 
 
 class StepInfo(NamedTuple):
@@ -105,14 +130,23 @@ class Stepped(NamedTuple):
 class VecEnv:
     """N envs stepped together. Hashable (static for jit)."""
 
-    def __init__(self, env: CraftaxEnv, num_envs: int, reset_ratio: int | None = None):
-        """``reset_ratio`` None: the env config's (``EnvConfig.reset_ratio``)."""
+    def __init__(
+        self,
+        env: CraftaxEnv,
+        num_envs: int,
+        reset_ratio: int | None = None,
+        reset_reserve: int | None = None,
+    ):
+        """``reset_ratio``, ``reset_reserve`` None: the env config's (``EnvConfig``)."""
         if num_envs < 1:
             raise ValueError("num_envs must be >= 1")
         self.env = env
         self.num_envs = num_envs
         ratio = reset_ratio or env.config.reset_ratio
+        reserve = env.config.reset_reserve if reset_reserve is None else reset_reserve
         self.num_resets = max(1, num_envs // ratio)
+        # the ring holds at least two generation batches, or it could never fill up
+        self.reserve_size = max(2 * self.num_resets, num_envs // reserve) if reserve else 0
 
     @property
     def obs_dim(self) -> int:
@@ -122,14 +156,14 @@ class VecEnv:
     def num_actions(self) -> int:
         return self.env.num_actions
 
+    def _key(self) -> tuple:
+        return (self.env, self.num_envs, self.num_resets, self.reserve_size)
+
     def __hash__(self) -> int:
-        return hash((self.env, self.num_envs, self.num_resets))
+        return hash(self._key())
 
     def __eq__(self, other: object) -> bool:
-        return isinstance(other, VecEnv) and (
-            (self.env, self.num_envs, self.num_resets)
-            == (other.env, other.num_envs, other.num_resets)
-        )
+        return isinstance(other, VecEnv) and self._key() == other._key()
 
     def _fresh(self, key: jax.Array, count: int):
         base_obs, states = jax.vmap(self.env.reset)(jax.random.split(key, count))
@@ -139,6 +173,19 @@ class VecEnv:
         return states, jax.vmap(self.env.observe)(base_obs, states)
 
     def reset(self, key: jax.Array) -> VecEnvState:
+        reserve = None
+        if self.reserve_size:
+            key, reserve_key = jax.random.split(key)
+            pool_states, pool_seen = self._fresh(reserve_key, self.reserve_size)
+            zero = jnp.zeros((), jnp.int32)
+            reserve = ResetReserve(
+                env_state=pool_states,
+                seen=pool_seen,
+                head=zero,
+                count=jnp.full((), self.reserve_size, jnp.int32),
+                generated=jnp.full((), self.reserve_size, jnp.int32),
+                shared=zero,
+            )
         states, seen = self._fresh(key, self.num_envs)
         zeros = jnp.zeros((self.num_envs,), jnp.float32)
         return VecEnvState(
@@ -147,11 +194,64 @@ class VecEnv:
             z=seen.z,
             episode_return=zeros,
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
+            reserve=reserve,
         )
 
     def fresh_pool(self, key: jax.Array):
         """(states, seen) of ``num_resets`` fresh worlds."""
         return self._fresh(key, self.num_resets)
+
+    def renew(self, key: jax.Array, reserve: ResetReserve | None, done: jnp.ndarray, stepped):
+        """``stepped`` = (states, seen), leaves (N, ...), with the ``done`` rows in fresh
+        worlds; returns it and the reserve after (None stays None: optimistic resets)."""
+        if reserve is None:
+            return merge_resets(done, stepped, self.fresh_pool(key), self.num_resets), None
+        size, batch = self.reserve_size, self.num_resets
+        reserve = self._refill(key, reserve)
+        finished = done.sum(dtype=jnp.int32)
+        # the j-th finished env takes slot head + j; past the unused ones, it shares
+        avail = jnp.maximum(reserve.count, 1)
+        pool = (reserve.env_state, reserve.seen)
+
+        def scatter(_):
+            rows = jnp.nonzero(done, size=batch, fill_value=self.num_envs)[0]
+            slots = (reserve.head + jnp.arange(batch) % avail) % size
+            return jax.tree.map(lambda s, p: s.at[rows].set(p[slots], mode="drop"), stepped, pool)
+
+        def gather(_):
+            slots = (reserve.head + reset_slots(done, self.num_envs) % avail) % size
+
+            def pick(s, p):
+                mask = done.reshape((self.num_envs,) + (1,) * (s.ndim - 1))
+                return jnp.where(mask, p[slots], s)
+
+            return jax.tree.map(pick, stepped, pool)
+
+        out = jax.lax.cond(finished <= batch, scatter, gather, None)
+        used = jnp.minimum(finished, reserve.count)
+        reserve = reserve.replace(
+            head=(reserve.head + used) % size,
+            count=reserve.count - used,
+            shared=reserve.shared + finished - used,
+        )
+        return out, reserve
+
+    def _refill(self, key: jax.Array, reserve: ResetReserve) -> ResetReserve:
+        """Append a batch of fresh worlds where the ring has room for the whole batch."""
+        size, batch = self.reserve_size, self.num_resets
+
+        def generate(r: ResetReserve) -> ResetReserve:
+            states, seen = self._fresh(key, batch)
+            slots = (r.head + r.count + jnp.arange(batch)) % size
+            put = lambda p, x: p.at[slots].set(x)  # noqa: E731
+            return r.replace(
+                env_state=jax.tree.map(put, r.env_state, states),
+                seen=jax.tree.map(put, r.seen, seen),
+                count=r.count + batch,
+                generated=r.generated + batch,
+            )
+
+        return jax.lax.cond(reserve.count + batch <= size, generate, lambda r: r, reserve)
 
     def advance(self, key: jax.Array, vstate: VecEnvState, actions: jax.Array) -> Stepped:
         """Step every env once; no resets (callers decide what finished envs become)."""
@@ -175,12 +275,19 @@ class VecEnv:
         """Advance all envs one step; finished envs restart in fresh worlds."""
         step_key, reset_key = jax.random.split(key)
         out = self.advance(step_key, vstate, actions)
-        pool = self.fresh_pool(reset_key)
-        states, seen = merge_resets(out.done, (out.env_state, out.seen), pool, self.num_resets)
-        return self.assemble(states, seen, out.info, out.done), out.info
+        (states, seen), reserve = self.renew(
+            reset_key, vstate.reserve, out.done, (out.env_state, out.seen)
+        )
+        return self.assemble(states, seen, out.info, out.done, reserve), out.info
 
     @staticmethod
-    def assemble(states, seen: Observed, info: StepInfo, ended: jnp.ndarray) -> VecEnvState:
+    def assemble(
+        states,
+        seen: Observed,
+        info: StepInfo,
+        ended: jnp.ndarray,
+        reserve: ResetReserve | None = None,
+    ) -> VecEnvState:
         """The next VecEnvState; episode counters restart where ``ended``."""
         return VecEnvState(
             env_state=states,
@@ -188,10 +295,12 @@ class VecEnv:
             z=seen.z,
             episode_return=jnp.where(ended, 0.0, info.episode_return),
             episode_length=jnp.where(ended, 0, info.episode_length),
+            reserve=reserve,
         )
 
 
 __all__ = [
+    "ResetReserve",
     "VecEnv",
     "VecEnvState",
     "StepInfo",

@@ -91,7 +91,7 @@ class BaselineRunConfig:
         try:
             return cls(
                 algo=algorithm.name,
-                env=config_from_dict(EnvConfig, d["env"]),
+                env=config_from_dict(EnvConfig, EnvConfig.recorded(d["env"])),
                 config=config_from_dict(algorithm.config_type, d["config"]),
                 frames=int(d["frames"]),
                 seed=int(d.get("seed", 0)),

@@ -158,7 +158,7 @@ def load_policy(path: str | Path):
         if algorithm.make_policy is None or algorithm.network_type is None:
             raise CheckpointError(f"{path}: {algorithm.name} checkpoints hold no policy")
         network = config_from_dict(algorithm.network_type, meta.get("network"))
-        env = config_from_dict(EnvConfig, meta.get("env"))
+        env = config_from_dict(EnvConfig, EnvConfig.recorded(meta.get("env")))
     except (UnknownAlgorithmError, ValueError) as err:
         raise CheckpointError(f"{path}: {err}") from None
     params = read_item(path, "state")["params"]

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from scalar.envs.vec import VecEnv, VecEnvState, merge_resets, replace_rows
+from scalar.envs.vec import VecEnv, VecEnvState, replace_rows
 from scalar.skills.compile import SkillTable, skill_done, skill_reward
 
 
@@ -221,8 +221,9 @@ class ChainEnv:
         coin = jax.random.uniform(coin_key, (self.num_envs,)) < reset_prob
         restore = done & frontier.valid & coin
         fresh = done & ~restore
-        pool = self.vec.fresh_pool(pool_key)
-        states, seen = merge_resets(fresh, (out.env_state, out.seen), pool, self.vec.num_resets)
+        (states, seen), reserve = self.vec.renew(
+            pool_key, state.vec.reserve, fresh, (out.env_state, out.seen)
+        )
         saved = (frontier.env_state, type(seen)(frontier.obs, frontier.z))
         states, seen = replace_rows(restore, (states, seen), saved, self.vec.num_resets)
         fresh_ptr = self._pointers(table, plan, seen.z, jnp.zeros_like(ptr))
@@ -245,7 +246,7 @@ class ChainEnv:
             achievements=vinfo.achievements,
         )
         new_state = ChainState(
-            vec=self.vec.assemble(states, seen, vinfo, done),
+            vec=self.vec.assemble(states, seen, vinfo, done, reserve),
             pointer=pointer,
             restored=jnp.where(done, restore, state.restored),
             frontier=frontier,

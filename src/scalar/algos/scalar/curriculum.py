@@ -96,7 +96,7 @@ class TrainRunConfig:
         scalar = ScalarConfig(**d["scalar"])
         ppo_type = TRXLConfig if scalar.backbone == "trxl" else PPOConfig
         return cls(
-            env=EnvConfig(**d["env"]),
+            env=EnvConfig.from_dict(d["env"]),
             ppo=ppo_type(**d["ppo"]),
             scalar=scalar,
             analysis=AnalysisConfig(**d.get("analysis", {})),

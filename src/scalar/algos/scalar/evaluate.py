@@ -43,7 +43,8 @@ class ScalarEvaluator:
         self.episodes, self.chunk = episodes, chunk
         self.env = env = CraftaxEnv(env_config)
         self.cap = max_steps or env.max_timesteps
-        chain = ChainEnv(VecEnv(env, episodes), max_plan)
+        # one episode per env, so the worlds of resets are never played: make them cheap
+        chain = ChainEnv(VecEnv(env, episodes, reset_ratio=episodes, reset_reserve=0), max_plan)
 
         def one(params, table, plan, carry, key):
             (state, memory), alive, max_ptr, success, length, ach = carry
