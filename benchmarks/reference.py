@@ -91,8 +91,9 @@ PPO_KEYS = (
 MATCHED = ("env", "num_envs", "hidden", *PPO_KEYS, "seed")
 DEFAULT_OURS_CMD = (
     "{scalar} baseline {ours_algo} --env {env} --frames {frames} --preset {preset} "
-    "--num-envs {num_envs} --hidden {hidden} --seed {seed} --out {out}"
+    "--num-envs {num_envs} --hidden {hidden} --seed {seed} --out {out} --eval-every 0"
 )
+"""Ours with no curves during training: theirs evaluates nothing while it trains."""
 DEFAULT_OURS_EVAL_CMD = "{scalar} eval {out} --episodes {episodes} --seed {eval_seed}"
 
 
@@ -663,7 +664,10 @@ def _print_summary(s: dict) -> None:
             bits.append(f"return(last5) {r['return_mean_last5']:.2f}")
         print(f"  {side:6s} " + ", ".join(bits))
     if "sps_ratio_ours_over_theirs" in s:
-        print(f"  ours/theirs SPS: {s['sps_ratio_ours_over_theirs']:.3f}")
+        print(f"  ours/theirs SPS, first record to last: {s['sps_ratio_ours_over_theirs']:.3f}")
+    if "sps_after_compile_ratio_ours_over_theirs" in s:
+        r = s["sps_after_compile_ratio_ours_over_theirs"]
+        print(f"  ours/theirs SPS after compile, evaluation left out: {r:.3f}")
 
 
 def cmd_theirs(a) -> None:

@@ -113,6 +113,8 @@ def test_eval_random_policy_prints_json():
         (["baseline", "ppo-fc", "--recipes", "/no/such.json"], "no such file"),
         (["train", "--goal", "place_table", "--recipes", "/no/such.json"], "no such file"),
         (["eval", "--random", "--recipes", "iron_sword_9"], "not a variant"),
+        (["baseline", "ppo-fc", "--reset-reserve", "-1"], "--reset-reserve must be >= 0"),
+        (["train", "--goal", "place_table", "--reset-reserve", "-2"], "--reset-reserve must"),
     ],
 )
 def test_bad_input_is_one_clear_line_and_exit_2(args, message):

@@ -154,3 +154,20 @@ def test_reserve_over_many_steps_gives_every_episode_its_own_world():
     assert int(reserve.generated) - int(reserve.count) == len(handed)
     # about one world generated per episode, not a batch per step (600)
     assert int(reserve.generated) <= len(handed) + 8 + 2
+
+
+def test_a_run_recorded_before_the_reserve_keeps_optimistic_resets(classic_env):
+    from scalar.envs.craftax import CraftaxEnv, EnvConfig
+    from scalar.rl.algorithm import config_from_dict
+
+    old = {"name": "classic", "radius": 12, "k_nearest": 2, "reset_ratio": 16, "recipes": None}
+    assert EnvConfig.from_dict(old).reset_reserve == 0
+    legacy = config_from_dict(EnvConfig, EnvConfig.recorded(old))
+    assert legacy.reset_reserve == 0
+    assert VecEnv(CraftaxEnv(legacy), 64).reserve_size == 0
+    # what a run records now comes back as it was
+    assert EnvConfig.from_dict(EnvConfig().to_dict()) == EnvConfig()
+    assert VecEnv(classic_env, 64).reserve_size == 16
+    assert VecEnv(classic_env, 8).reserve_size == 2  # two batches of one, at the least
+    with pytest.raises(ValueError, match="reset_reserve"):
+        EnvConfig(reset_reserve=-1)

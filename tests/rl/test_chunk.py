@@ -77,6 +77,10 @@ def test_the_host_loop_keeps_records_checkpoints_and_curves_at_their_updates(tmp
     last = train_baseline(cfg, run, progress=records.append)
     assert [r["update"] for r in records] == list(range(1, 8))
     assert all(r["sps"] > 0 for r in records)
+    # the reset reserve's running totals (a ring of 2 worlds at 8 envs) ride along
+    generated = [r["worlds_generated"] for r in records]
+    assert generated == sorted(generated) and generated[0] >= 2
+    assert all(0 <= r["resets_shared"] <= sum(x["episodes"] for x in records) for r in records)
     assert last["update"] == 7
     status = run.status
     assert status["state"] == "finished" and status["compilations"] == 1

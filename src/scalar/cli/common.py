@@ -35,6 +35,18 @@ RECIPES_HELP = (
 )
 
 
+RESET_RESERVE_HELP = (
+    "Fresh worlds kept in reserve for resets, one per this many envs, refilled only where "
+    "there is room (0: Craftax_Baselines' optimistic resets, a batch every step)."
+)
+
+
+def check_reset_reserve(value: int) -> int:
+    if value < 0:
+        fail(f"--reset-reserve must be >= 0 (0: optimistic resets), got {value}")
+    return value
+
+
 EVAL_EVERY_HELP = (
     "Frames between evaluations on fresh worlds, no restores (RUN_DIR/evals.jsonl); 0: none."
 )

@@ -9,9 +9,11 @@ import typer
 from scalar.cli.common import (
     EVAL_EVERY_HELP,
     RECIPES_HELP,
+    RESET_RESERVE_HELP,
     _default_out,
     _sigterm_as_interrupt,
     check_env,
+    check_reset_reserve,
     console,
     fail,
     parse_recipes,
@@ -48,6 +50,7 @@ def _scalar_config(
     max_skills=32,
     total_frames=None,
     ephemeral_substitution=True,
+    reset_reserve=4,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -106,7 +109,11 @@ def _scalar_config(
             scalar = ScalarConfig(max_skills=max_skills, shared_layers=shared_layers)
         derive(ppo, frames_per_skill)
         cfg = TrainRunConfig(
-            EnvConfig(name=env, recipes=parse_recipes(recipes, env)),
+            EnvConfig(
+                name=env,
+                recipes=parse_recipes(recipes, env),
+                reset_reserve=check_reset_reserve(reset_reserve),
+            ),
             ppo,
             scalar,
             goal,
@@ -283,6 +290,7 @@ def train_cmd(
         help="Appendix D.2: a skill that needs a table carries the wood and places its own "
         "(off: Place Table is a step of its own, the ablation).",
     ),
+    reset_reserve: int = typer.Option(4, help=RESET_RESERVE_HELP),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -316,6 +324,7 @@ def train_cmd(
         max_skills,
         total_frames,
         ephemeral_substitution,
+        reset_reserve,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

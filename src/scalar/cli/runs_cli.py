@@ -17,9 +17,11 @@ import typer
 from scalar.cli.common import (
     EVAL_EVERY_HELP,
     RECIPES_HELP,
+    RESET_RESERVE_HELP,
     _default_out,
     _sigterm_as_interrupt,
     check_env,
+    check_reset_reserve,
     console,
     fail,
     parse_recipes,
@@ -53,6 +55,7 @@ def _baseline_config(
     eval_every=None,
     eval_episodes=256,
     updates_per_call=0,
+    reset_reserve=4,
 ):
     """Resolve the flags into a BaselineRunConfig, or fail with one line.
 
@@ -94,7 +97,7 @@ def _baseline_config(
         fail(str(err))
     return BaselineRunConfig(
         algorithm.name,
-        EnvConfig(name=env, recipes=recipes),
+        EnvConfig(name=env, recipes=recipes, reset_reserve=check_reset_reserve(reset_reserve)),
         config,
         frames,
         seed,
@@ -144,6 +147,7 @@ def baseline_cmd(
         help="Updates per jitted call, metrics kept on device between them "
         "(0: 1 on the CPU, 8 on an accelerator).",
     ),
+    reset_reserve: int = typer.Option(4, help=RESET_RESERVE_HELP),
 ) -> None:
     from scalar.experiments.rundir import RunDir, RunDirError
 
@@ -163,6 +167,7 @@ def baseline_cmd(
         eval_every,
         eval_episodes,
         updates_per_call,
+        reset_reserve,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

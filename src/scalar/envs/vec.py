@@ -54,6 +54,19 @@ class VecEnvState:
     reserve: ResetReserve | None = None  # None: optimistic resets (no reserve)
 
 
+def reserve_counts(tree) -> dict:
+    """``worlds_generated`` and ``resets_shared`` since the reset, summed over the
+    reserves in ``tree`` (an env runner, a chain state); empty where it has none."""
+    mine = lambda x: isinstance(x, ResetReserve)  # noqa: E731
+    nodes = [x for x in jax.tree.leaves(tree, is_leaf=mine) if mine(x)]
+    if not nodes:
+        return {}
+    return {
+        "worlds_generated": sum(n.generated for n in nodes).astype(jnp.float32),
+        "resets_shared": sum(n.shared for n in nodes).astype(jnp.float32),
+    }
+
+
 class StepInfo(NamedTuple):
     """Per-step outputs of VecEnv.step; episode fields are valid where ``done``."""
 
@@ -308,5 +321,6 @@ __all__ = [
     "Observed",
     "merge_resets",
     "replace_rows",
+    "reserve_counts",
     "reset_slots",
 ]

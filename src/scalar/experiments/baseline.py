@@ -120,8 +120,12 @@ class MetricsAccumulator:
         self.counts = np.zeros(len(self.names))
         self.losses: list[dict] = []
         self.scalars: list[dict] = []
+        self.counters: dict[str, int] = {}
 
     SUMS = ("episodes", "return_sum", "length_sum", "achievement_counts", "loss")
+    COUNTERS = ("worlds_generated", "resets_shared")
+    """Running totals since the envs were reset (the run's start or its resume): the
+    record keeps the latest."""
 
     def add(self, metrics: dict) -> None:
         self.episodes += float(metrics["episodes"])
@@ -130,9 +134,11 @@ class MetricsAccumulator:
         self.counts += np.asarray(metrics["achievement_counts"])
         self.losses.append({k: float(v) for k, v in metrics["loss"].items()})
         # anything else an algorithm reports per update (lr, intrinsic reward, ...)
+        skip = self.SUMS + self.COUNTERS
         self.scalars.append(
-            {k: float(v) for k, v in metrics.items() if k not in self.SUMS and np.ndim(v) == 0}
+            {k: float(v) for k, v in metrics.items() if k not in skip and np.ndim(v) == 0}
         )
+        self.counters = {k: int(metrics[k]) for k in self.COUNTERS if k in metrics}
 
     def record(self) -> dict:
         n = self.episodes
@@ -143,6 +149,7 @@ class MetricsAccumulator:
             out["achievements"] = {k: float(c / n) for k, c in zip(self.names, self.counts)}
         if self.losses:
             out["loss"] = {k: float(np.mean([d[k] for d in self.losses])) for k in self.losses[0]}
+        out.update(self.counters)
         if self.scalars:
             out["train"] = {
                 k: float(np.mean([d[k] for d in self.scalars])) for k in self.scalars[0]

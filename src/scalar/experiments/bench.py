@@ -7,7 +7,7 @@ on the same machine at the same moment.
 Variants (all at the same number of envs):
   raw         vmapped Craftax ``step_env``, no resets
   raw_reset   raw plus optimistic resets (the Craftax_Baselines way of driving it)
-  wrapped     our VecEnv: optimistic resets + symbolic z + nearest-instance offsets
+  wrapped     our VecEnv: resets from its reserve + symbolic z + nearest-instance offsets
   ALGO        one full update of each registered baseline asked for (rollout + GAE +
               epochs), frames per second; ``ppo-fc`` by default
 """

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from scalar.envs.vec import reserve_counts
 from scalar.rl.chunk import MultiUpdate
 from scalar.rl.config import Derived, derive
 from scalar.rl.q_learning import QConfig, check_config, epsilon, make_q_optimizer
@@ -141,6 +142,7 @@ class QSkeleton(MultiUpdate):
             "epsilon": eps,
             "lr": lr,
             "loss": info,
+            **reserve_counts(runner),
         }
         new = state.replace(params=variables, opt_state=opt_state)
         state, finite = keep_if_finite(new, state, info)

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from scalar.envs.vec import reserve_counts
 from scalar.rl import devices as devices_lib
 from scalar.rl.chunk import MultiUpdate
 from scalar.rl.config import Derived, PPOConfig, derive
@@ -353,6 +354,7 @@ class PPOSkeleton(MultiUpdate):
         (params, opt_state), finite = finite_or((params, opt_state), trained, loss)
         state = self.after_epochs(state, params, opt_state, batch, after_key)
         metrics = self.metrics(state, rollout, stats) | {"loss": loss._asdict(), "lr": lr}
+        metrics |= reserve_counts(runner)
         metrics["nonfinite"] = (~finite).astype(jnp.float32)
         state = state.replace(key=key, update_step=state.update_step + 1)
         return self.keep_layout(state), metrics

@@ -447,6 +447,8 @@ def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
     tried = per_step_done + per_step_fail
     now = time.perf_counter()
     memory = {k: float(metrics[k]) for k in ("memory_restores", "masked_frac") if k in metrics}
+    # running totals of the reset reserve since the envs were reset (scalar.envs.vec)
+    memory |= {k: int(metrics[k]) for k in ("worlds_generated", "resets_shared") if k in metrics}
     return memory | {
         "skill": skill,
         "plan": [f"{s.skill}({s.n})" for s in steps],
