@@ -97,19 +97,10 @@ class ToyVec(VecEnv):
         return {"id": ids}, {"id2": 2 * ids}
 
 
-def toy_start(v: ToyVec, key):
-    from scalar.envs.vec import ResetReserve
-
-    states, seen = v._fresh(key, v.reserve_size)
-    zero = jnp.zeros((), jnp.int32)
-    size = jnp.full((), v.reserve_size, jnp.int32)
-    return ResetReserve(states, seen, zero, size, size, zero)
-
-
 def test_reserve_hands_out_each_world_once_and_shares_only_past_its_stock():
     v = ToyVec(num_envs=8, batch=2, size=4)
     renew = jax.jit(v.renew)
-    reserve = toy_start(v, jax.random.PRNGKey(0))
+    reserve = v.full_reserve(jax.random.PRNGKey(0))
     ring = [int(i) for i in reserve.env_state["id"]]
     stepped = ({"id": -jnp.arange(1, 9)}, {"id2": -2 * jnp.arange(1, 9)})
 
@@ -142,7 +133,7 @@ def test_reserve_hands_out_each_world_once_and_shares_only_past_its_stock():
 def test_reserve_over_many_steps_gives_every_episode_its_own_world():
     v = ToyVec(num_envs=16, batch=2, size=8)
     renew = jax.jit(v.renew)
-    reserve = toy_start(v, jax.random.PRNGKey(0))
+    reserve = v.full_reserve(jax.random.PRNGKey(0))
     stepped = ({"id": jnp.zeros(16, jnp.int32)}, {"id2": jnp.zeros(16, jnp.int32)})
     rng = np.random.default_rng(0)
     handed = []

@@ -189,16 +189,7 @@ class VecEnv:
         reserve = None
         if self.reserve_size:
             key, reserve_key = jax.random.split(key)
-            pool_states, pool_seen = self._fresh(reserve_key, self.reserve_size)
-            zero = jnp.zeros((), jnp.int32)
-            reserve = ResetReserve(
-                env_state=pool_states,
-                seen=pool_seen,
-                head=zero,
-                count=jnp.full((), self.reserve_size, jnp.int32),
-                generated=jnp.full((), self.reserve_size, jnp.int32),
-                shared=zero,
-            )
+            reserve = self.full_reserve(reserve_key)
         states, seen = self._fresh(key, self.num_envs)
         zeros = jnp.zeros((self.num_envs,), jnp.float32)
         return VecEnvState(
@@ -209,6 +200,12 @@ class VecEnv:
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
             reserve=reserve,
         )
+
+    def full_reserve(self, key: jax.Array) -> ResetReserve:
+        """A ring filled with ``reserve_size`` fresh worlds."""
+        states, seen = self._fresh(key, self.reserve_size)
+        zero, full = jnp.zeros((), jnp.int32), jnp.full((), self.reserve_size, jnp.int32)
+        return ResetReserve(states, seen, head=zero, count=full, generated=full, shared=zero)
 
     def fresh_pool(self, key: jax.Array):
         """(states, seen) of ``num_resets`` fresh worlds."""
