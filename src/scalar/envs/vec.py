@@ -54,6 +54,10 @@ class VecEnvState:
     reserve: ResetReserve | None = None  # None: optimistic resets (no reserve)
 
 
+RESERVE_COUNTERS = ("worlds_generated", "resets_shared")
+"""The keys :func:`reserve_counts` gives metrics: running totals since the envs' reset."""
+
+
 def reserve_counts(tree) -> dict:
     """``worlds_generated`` and ``resets_shared`` since the reset, summed over the
     reserves in ``tree`` (an env runner, a chain state); empty where it has none."""
@@ -61,10 +65,8 @@ def reserve_counts(tree) -> dict:
     nodes = [x for x in jax.tree.leaves(tree, is_leaf=mine) if mine(x)]
     if not nodes:
         return {}
-    return {
-        "worlds_generated": sum(n.generated for n in nodes).astype(jnp.float32),
-        "resets_shared": sum(n.shared for n in nodes).astype(jnp.float32),
-    }
+    totals = (sum(n.generated for n in nodes), sum(n.shared for n in nodes))
+    return {k: t.astype(jnp.float32) for k, t in zip(RESERVE_COUNTERS, totals)}
 
 
 class StepInfo(NamedTuple):
@@ -318,6 +320,7 @@ __all__ = [
     "Observed",
     "merge_resets",
     "replace_rows",
+    "RESERVE_COUNTERS",
     "reserve_counts",
     "reset_slots",
 ]

@@ -20,6 +20,7 @@ import numpy as np
 
 from scalar.algos import get_algorithm
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.envs.vec import RESERVE_COUNTERS
 from scalar.experiments.curves import Curves
 from scalar.experiments.evaluate import Evaluator, crafter_score
 from scalar.experiments.rundir import RunDir
@@ -123,7 +124,7 @@ class MetricsAccumulator:
         self.counters: dict[str, int] = {}
 
     SUMS = ("episodes", "return_sum", "length_sum", "achievement_counts", "loss")
-    COUNTERS = ("worlds_generated", "resets_shared")
+    COUNTERS = RESERVE_COUNTERS
     """Running totals since the envs were reset (the run's start or its resume): the
     record keeps the latest."""
 

@@ -24,6 +24,7 @@ from scalar.algos.scalar.run_analyst import LLMSettings, build_analyst
 from scalar.algos.scalar.trxl import ScalarTRXLLearner
 from scalar.analysis.revision import Analyst
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.envs.vec import RESERVE_COUNTERS
 from scalar.experiments.curves import Curves
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
@@ -447,8 +448,7 @@ def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
     tried = per_step_done + per_step_fail
     now = time.perf_counter()
     memory = {k: float(metrics[k]) for k in ("memory_restores", "masked_frac") if k in metrics}
-    # running totals of the reset reserve since the envs were reset (scalar.envs.vec)
-    memory |= {k: int(metrics[k]) for k in ("worlds_generated", "resets_shared") if k in metrics}
+    memory |= {k: int(metrics[k]) for k in RESERVE_COUNTERS if k in metrics}
     return memory | {
         "skill": skill,
         "plan": [f"{s.skill}({s.n})" for s in steps],
