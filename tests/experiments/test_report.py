@@ -14,7 +14,6 @@ import html
 import json
 import re
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -310,15 +309,17 @@ def chromium() -> str | None:
 @pytest.mark.slow
 @pytest.mark.skipif(chromium() is None, reason="no chromium or chromium-browser on PATH")
 def test_the_page_opens_in_headless_chromium_without_errors(full_report, tmp_path):
-    page = full_report
-    shot = tmp_path / "report.png"
-    command = [
-        *(chromium(), "--headless", "--disable-gpu", "--no-sandbox", f"--screenshot={shot}"),
-        *("--window-size=1200,3000", "--enable-logging=stderr", "--v=0", page.resolve().as_uri()),
-    ]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=120)
-    assert shot.is_file() and shot.stat().st_size > 0, done.stderr[-2000:]
-    console = [
-        line for line in done.stderr.splitlines() if "Uncaught" in line or ":CONSOLE(" in line
-    ]
-    assert not console, console
+    """Chromium over the DevTools protocol: every section is on the page, the episode
+    GIF plays (its pixels change between screenshots), and the browser logs no console
+    error or warning, no uncaught exception and no failed load (nothing is fetched)."""
+    from chromium_cdp import open_page
+
+    visit = open_page(chromium(), full_report)
+    (tmp_path / "report.png").write_bytes(visit.screenshot)
+    assert visit.screenshot.startswith(b"\x89PNG") and len(visit.screenshot) > 10_000
+    assert visit.problems == []
+    expected = re.findall(r"<h2[^>]*>(.*?)</h2>", full_report.read_text())
+    assert visit.headings == [html.unescape(h) for h in expected] and len(expected) == len(
+        SECTION_IDS
+    )
+    assert len(visit.gif_frames) == 4 and len(set(visit.gif_frames)) >= 2

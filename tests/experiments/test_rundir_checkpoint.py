@@ -100,6 +100,21 @@ def test_rundir_refuses_to_overwrite_and_unfinished_runs(tmp_path):
         RunDir.open(tmp_path / "bad")
 
 
+def test_run_files_get_the_mode_open_would_give_them(tmp_path):
+    """Atomic writes go through ``mkstemp``, whose files are 0600: a run's files (and a
+    report) must be readable by whoever could read a file the user wrote with ``open``."""
+    from scalar.experiments.rundir import write_text_atomic
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    RunDir.create(tmp_path / "r", {"a": 1}).set_status("finished")
+    write_text_atomic(tmp_path / "report.html", "<html></html>")
+    for name in ("r/config.json", "r/status.json", "report.html"):
+        mode = (tmp_path / name).stat().st_mode & 0o777
+        assert mode == plain.stat().st_mode & 0o777, (name, oct(mode))
+    assert (tmp_path / "report.html").read_text() == "<html></html>"
+
+
 def test_one_process_owns_a_run(tmp_path):
     run = RunDir.create(tmp_path / "run", {"algo": "ppo-fc"})
     with pytest.raises(RunDirError, match="not empty"):

@@ -165,18 +165,10 @@ def _sidecars(out: Path) -> dict[str, Path]:
 
 def _write_atomic(path: Path, text: str) -> None:
     """Write via a temp file in the same folder and rename: no half-written file, ever."""
-    import os
-    import tempfile
+    from scalar.experiments.rundir import write_text_atomic
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)
 
 
 def _bundled_copy(env: str) -> KnowledgeBase:

@@ -35,11 +35,26 @@ class RunDirError(RuntimeError):
     """A run directory that cannot be created or read."""
 
 
+def _umask() -> int:
+    umask = os.umask(0o022)  # the only way to read it is to set it
+    os.umask(umask)
+    return umask
+
+
+FILE_MODE = 0o666 & ~_umask()
+"""The mode a plain ``open`` gives a new file in this process (read once, at import, so
+that no later thread sees the umask while it is swapped)."""
+
+
 def write_text_atomic(path: Path, text: str) -> None:
-    """``text`` into ``path`` through a temporary file of a unique name, renamed into place."""
+    """``text`` (UTF-8) into ``path`` through a temporary file of a unique name, renamed
+    into place: a reader sees the old file or the new one, never half of one. The file
+    gets the mode a plain ``open`` would give it (``mkstemp`` makes 0600 files, which a
+    colleague or a web server could not read)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
+        os.fchmod(fd, FILE_MODE)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
     except BaseException:
