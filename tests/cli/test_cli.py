@@ -229,3 +229,34 @@ def test_into_a_pipe_long_lines_stay_whole():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert done.stderr.splitlines() == [plan]
+
+
+def test_a_scalar_runs_plain_progress_lines_say_how_long_is_left():
+    """In a log file the SCALAR view prints plain lines; each ends with the time left at
+    the current SPS, for the skill's budget and (with --total-frames) the run's."""
+    import io
+
+    from rich.console import Console
+
+    from scalar.cli.progress import CurriculumView
+
+    out = io.StringIO()
+    record = {
+        "skill": "Collect Iron",
+        "plan": ["Collect Wood(9)", "Collect Iron(3)"],
+        "skill_frames": 1_000_000,
+        "skill_budget": 2_000_000,
+        "frames": 5_000_000,
+        "total_budget": 20_000_000,
+        "success_rate": 0.25,
+        "target_frame_fraction": 0.8,
+        "sps": 5_000.0,
+    }
+    with CurriculumView(Console(file=out, width=60)) as view:
+        view.update(record)
+        view.update(record | {"skill": "Make Iron Pickaxe", "total_budget": None, "sps": 0.0})
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "plan: Collect Wood(9) → Collect Iron(3)"
+    # 1M skill frames and 15M run frames left at 5,000 SPS
+    assert lines[1].endswith("total 5,000,000/20,000,000  ETA skill ≤ 3m20s, run ≤ 50m00s")
+    assert lines[3].endswith("total 5,000,000  ETA ?")

@@ -187,7 +187,7 @@ class CurriculumView:
                 f"{self.skill}: {record['skill_frames']:,}/{budget:,} skill frames  "
                 f"success {record['success_rate']:.1%}  "
                 f"on-target {record['target_frame_fraction']:.0%}  {record['sps']:,.0f} SPS  "
-                f"total {record['frames']:,}{_of_total(record)}",
+                f"total {record['frames']:,}{_of_total(record)}  {curriculum_eta(record)}",
                 force=new_skill,
             )
             return
@@ -253,6 +253,21 @@ def print_scalar_bench(result: dict, console: Console | None = None) -> None:
         if k != "ppo":
             table.add_row(f"scalar, {k} skills", f"{sps:,.0f}", f"{sps / ppo:.3f}")
     console.print(table)
+
+
+def curriculum_eta(record: dict) -> str:
+    """Time left at the record's SPS: to the end of the skill's budget and, with a
+    --total-frames budget, of the run's. Upper bounds: a skill that graduates ends
+    sooner, and the run's is the budget, not the plan."""
+    sps = record.get("sps") or 0.0
+    if sps <= 0:
+        return "ETA ?"
+    skill = max(record["skill_budget"] - record["skill_frames"], 0) / sps
+    text = f"ETA skill ≤ {_duration(skill)}"
+    total = record.get("total_budget")
+    if total:
+        text += f", run ≤ {_duration(max(total - record['frames'], 0) / sps)}"
+    return text
 
 
 def _of_total(record: dict) -> str:
