@@ -251,32 +251,16 @@ def died_of(need: str, skill: str = "Eat Plant", count: int = 4):
     return [execution(skill, [change], start, outcome="death", cause=need)] * count
 
 
-@pytest.mark.parametrize(
-    "need,prerequisite", [("food", "achievement:EAT_COW"), ("drink", "achievement:COLLECT_DRINK")]
-)
-def test_death_by_a_need_adds_the_skill_that_restores_it(need, prerequisite):
-    """Item 5, Eat Plant's case: ~600 steps of waiting, and the agent starves or dries out."""
-    spec = KB.skill("Eat Plant")
+@pytest.mark.parametrize("need", ["food", "drink", "energy"])
+@pytest.mark.parametrize("skill", ["Eat Plant", "Collect Iron", "Eat Cow"])
+def test_death_by_a_need_adds_no_prerequisite_and_says_why(need, skill):
+    """The paper's failure prompt: no once-per-episode achievement (Eat Cow, Collect
+    Drink) as a prerequisite against dying of a need; the skill learns to stay alive."""
+    spec = KB.skill(skill)
     revision = SymbolicAnalyst(REGISTRY).review(
-        spec, KB, evidence("Eat Plant", died_of(need), "failure")
+        spec, KB, evidence(skill, died_of(need, skill), "failure")
     )
-    assert revision is not None and revision.details["cause"] == f"death ({need})"
-    assert revision.spec.requirements[prerequisite] == parse_count_expr("lambda n: 1")
-    assert spec.requirements.items() <= revision.spec.requirements.items()
-    # the plan runs the restorer right before the skill, after the plant is placed
-    from scalar.algos.scalar.review import replace_skill
-    from scalar.planner import plan
-
-    steps = [s.skill for s in plan(replace_skill(KB, revision.spec), "eat_plant").steps]
-    restorer = next(s.skill_name for s in KB.skills if prerequisite in s.gain)
-    assert steps[-2:] == [restorer, "Eat Plant"] and steps.index("Place Plant") < len(steps) - 2
-
-
-def test_no_restorer_means_no_revision():
-    """Nothing in the bundled KB gains energy, and a restorer may not itself need a chain
-    (Eat Cow starving gets no Eat Plant prerequisite)."""
-    assert not [s for s in KB.skills if "intrinsic:energy" in s.gain]
-    ev = evidence("Eat Plant", died_of("energy"), "failure")
-    assert SymbolicAnalyst(REGISTRY).review(KB.skill("Eat Plant"), KB, ev) is None
-    ev = evidence("Eat Cow", died_of("food", "Eat Cow"), "failure")
-    assert SymbolicAnalyst(REGISTRY).review(KB.skill("Eat Cow"), KB, ev) is None
+    assert revision is not None and revision.spec == spec  # reviewed, unchanged
+    assert revision.details["cause"] == f"death ({need})"
+    assert revision.reasons[0] == f"dominant failure: death ({need}) in 100% of 4 failures"
+    assert "once-per-episode" in revision.reasons[1]

@@ -161,14 +161,15 @@ def test_failure_analysis_adds_known_prerequisites_only(kb) -> None:
     assert revision.reasons[0].startswith("failure analysis: The zombie")
     notes = revision.details["notes"]
     assert any("refused requirement 'intrinsic:health'" in note for note in notes)
-    assert revision.details["template"] == "analysis_failure.v2"
+    assert revision.details["template"] == "analysis_failure.v3"
     prompt = provider.requests[0].messages[0].content
     assert "success rate 0.0%" in prompt and "stone_sword" in prompt
     assert "Dominant failure: death (health) in 100% of 1 failed executions." in prompt
 
 
 def test_failure_prompt_names_the_skills_that_restore_a_need(kb) -> None:
-    """Item 5: the LLM analyst gets the same survival evidence as the symbolic one."""
+    """Item 5: the LLM analyst gets the same survival evidence as the symbolic one, and
+    the paper's instruction not to answer it with a once-per-episode achievement."""
     starved = Execution(
         skill="Eat Plant",
         n=1,
@@ -188,3 +189,7 @@ def test_failure_prompt_names_the_skills_that_restore_a_need(kb) -> None:
     restorers = [s.skill_name for s in kb.skills if "intrinsic:food" in s.gain]
     assert restorers, "the test KB has a skill that restores food"
     assert "Skills that restore food:" in prompt
+    # the paper's rule: those skills' achievements fire once per episode, so the LLM is
+    # told not to add one against dying of a need
+    assert "fire once per episode, so the skill must learn to repeat them" in prompt
+    assert "do not add the achievement of a skill" in prompt

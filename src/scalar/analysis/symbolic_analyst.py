@@ -12,6 +12,11 @@ requirements stay unless a success proves them unneeded (:func:`apply_rules`).
 Failure evidence: the dominant cause (death and from which intrinsic, timeout,
 never coming near the block the skill gathers) and prerequisites drawn from the
 KB's gains that answer it (a sword against damage, a pickaxe to dig toward a block).
+Deaths from hunger, thirst or tiredness get no prerequisite, as the paper's failure
+prompt (Appendix E) has it: the skills that restore a need are known by achievements
+that fire once per episode, so as a prerequisite one is met by a drink taken hours
+before, and run at the end of a long chain it starts where the agent already dries
+out. Staying alive is learnt within the skill, which trains on (Algorithm 1).
 """
 
 from __future__ import annotations
@@ -93,6 +98,10 @@ class SymbolicAnalyst:
         if not fails:
             return None
         cause, share = dominant_cause(fails, self.target_block(spec))
+        header = f"dominant failure: {cause} in {share:.0%} of {len(fails)} failures"
+        if cause in SURVIVAL_CAUSES:
+            # a review with no change, its reason kept in analysis.jsonl
+            return Revision(spec, self.name, (header, SURVIVAL_NOTE), {"cause": cause})
         wanted = self.remedies(cause, spec, kb)
         requirements = dict(spec.requirements)
         for key in wanted:
@@ -103,8 +112,7 @@ class SymbolicAnalyst:
         details = {"cause": cause, "share": share, "failures": len(fails), "proposed": wanted}
         if revised == spec:
             return None
-        reasons = [f"dominant failure: {cause} in {share:.0%} of {len(fails)} failures"]
-        reasons += [f"added prerequisite {k!r}" for k in wanted] + notes
+        reasons = [header] + [f"added prerequisite {k!r}" for k in wanted] + notes
         return Revision(revised, self.name, tuple(reasons), details)
 
     def target_block(self, spec: SkillSpec) -> str | None:
@@ -117,19 +125,11 @@ class SymbolicAnalyst:
         return None
 
     def remedies(self, cause: str, spec: SkillSpec, kb: KnowledgeBase) -> list[str]:
-        """Prerequisites from the KB's gains that answer ``cause`` (the weakest tier first).
-
-        Death by hunger, thirst or tiredness: the first skill of the KB that restores
-        that need (Eat Cow for food), by its achievement; the planner runs it right
-        before the skill (:func:`scalar.planner.frontload.restore_late`), as Eat Plant's
-        ~600-step wait needs. Death by damage: a sword. Never near the block: a pickaxe.
-        """
-        if cause == "timeout":
+        """Prerequisites from the KB's gains that answer ``cause`` (the weakest tier first):
+        a sword against death by damage, a pickaxe when the block was never near. A
+        timeout or a survival need gets none (see the module's note)."""
+        if cause == "timeout" or cause in SURVIVAL_CAUSES:
             return []
-        need = SURVIVAL_CAUSES.get(cause)
-        if need is not None:
-            have = set(spec.requirements)
-            return [key for _, key in restorers(kb, need, spec.skill_name) if key not in have][:1]
         kind = "sword" if cause.startswith("death") else "pickaxe"
         have = set(spec.requirements) | set(spec.gain)
         tools = [
@@ -141,7 +141,13 @@ class SymbolicAnalyst:
 
 
 SURVIVAL_CAUSES = {f"death ({need})": need for need in ("food", "drink", "energy")}
-"""Failure causes a restoring skill answers, and the intrinsic it restores."""
+"""Failure causes that are a need running out, and the intrinsic."""
+
+SURVIVAL_NOTE = (
+    "no prerequisite for a survival need: its skills are known by once-per-episode "
+    "achievements, and staying alive means repeating them within this skill, which "
+    "trains on"
+)
 
 
 def restorers(kb: KnowledgeBase, need: str, exclude: str | None = None) -> list[tuple[str, str]]:
@@ -171,7 +177,10 @@ def failure_summary(fails: list[Execution], block: str | None, kb: KnowledgeBase
     if need is not None:
         found = restorers(kb, need, skill)
         names = ", ".join(f"{name} ({key})" for name, key in found) or "none in the KB"
-        text += f" Skills that restore {need}: {names}."
+        text += (
+            f" Skills that restore {need}: {names}; their achievements fire once per"
+            " episode, so the skill must learn to repeat them while it runs."
+        )
     return text
 
 

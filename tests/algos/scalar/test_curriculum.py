@@ -152,13 +152,15 @@ class KeepAll:
         self.kinds.append((spec.skill_name, evidence.kind))
 
 
-def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_path):
-    """Algorithm 1: a prerequisite that spends its budget between the failure threshold
-    and graduation gets success and failure analysis, then one more budget; after that
-    the curriculum builds on it, and evaluation says the plan rests on it."""
+@pytest.mark.parametrize("failure_below", [0.0, 1.01], ids=["band", "failing"])
+def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_path, failure_below):
+    """Algorithm 1: a prerequisite that spends its budget below graduation gets analysis
+    (success and failure analysis between the failure threshold and graduation; failure
+    analysis below it), then, its spec standing (a survival need, say), one more budget;
+    after that the curriculum builds on it, and evaluation says the plan rests on it."""
     from scalar.algos.scalar.evaluate import evaluate_scalar
 
-    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=0.0)
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=failure_below)
     cfg = place_table_run(2, graduate_at=1.0, analysis=analysis)
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
     analyst = KeepAll()

@@ -59,8 +59,8 @@ class TrainRunConfig:
     max_restarts: int = 3
     """Refinements (restarts) allowed per skill before its spec is kept as is."""
     max_retrains: int = 1
-    """Algorithm 1: a prerequisite that spends its budget between the failure threshold
-    and ``graduate_at``, and whose analysis changes nothing, trains this many more
+    """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
+    whose analysis changes nothing (a survival need, say), trains this many more
     budgets (from where it stands) before the curriculum builds on it ungraduated."""
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
@@ -362,11 +362,12 @@ def train_scalar(
             (outcome is None or not outcome.changed)
             and spent
             and not is_goal
-            and cfg.analysis.failure_below <= tracker.rate < threshold
+            and (tracker.rate < threshold)
         ):
-            # Algorithm 1: below graduation but not failing; analyse its successes and
-            # its failures, and if the spec stands, train it further (bounded)
-            if cfg.analysis.enabled:
+            # Algorithm 1: below graduation. Between the failure threshold and graduation,
+            # analyse its successes and its failures (below it, failure analysis ran
+            # above); if the spec stands, train it further (bounded)
+            if cfg.analysis.enabled and tracker.rate >= cfg.analysis.failure_below:
                 context = {"success_rate": tracker.rate, "frames": frames}
                 outcome = analysis.on_success(state, kb, steps, library.trained, context)
                 if not outcome.changed:

@@ -246,7 +246,8 @@ class TrajectoryAnalysis:
     def _review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence, again=None):
         revision = self.analyst.review(spec, kb, evidence)
         if revision is None or revision.spec == spec:
-            self._log(spec, None, evidence)
+            # an unchanged spec may still come with the analyst's reasons (a survival need)
+            self._log(spec, None, evidence, reasons=revision.reasons if revision else ())
             return None
         revision, held = self._steady(spec, kb, revision, again)
         if revision is None:
@@ -359,6 +360,7 @@ class TrajectoryAnalysis:
         revision: Revision | None,
         evidence: Evidence,
         refused: str | None = None,
+        reasons: tuple[str, ...] = (),
     ) -> None:
         line = {
             "skill": spec.skill_name,
@@ -367,7 +369,7 @@ class TrajectoryAnalysis:
             "executions": len(evidence.executions),
             "analyst": self.analyst.name,
             "changed": revision is not None,
-            "reasons": list(revision.reasons) if revision else [],
+            "reasons": list(revision.reasons) if revision else list(reasons),
         }
         if refused:
             line["refused"] = refused
