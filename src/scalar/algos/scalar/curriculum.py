@@ -358,12 +358,8 @@ def train_scalar(
             context = {"success_rate": tracker.rate, "frames": frames}
             outcome = analysis.on_failure(state, kb, steps, context)
         retrain = False
-        if (
-            (outcome is None or not outcome.changed)
-            and spent
-            and not is_goal
-            and (tracker.rate < threshold)
-        ):
+        unchanged = outcome is None or not outcome.changed
+        if unchanged and spent and not is_goal and tracker.rate < threshold:
             # Algorithm 1: below graduation. Between the failure threshold and graduation,
             # analyse its successes and its failures (below it, failure analysis ran
             # above); if the spec stands, train it further (bounded)
