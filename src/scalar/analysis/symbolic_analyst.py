@@ -152,8 +152,8 @@ SURVIVAL_NOTE = (
 
 def restorers(kb: KnowledgeBase, need: str, exclude: str | None = None) -> list[tuple[str, str]]:
     """(skill, its achievement key) of every KB skill that restores ``intrinsic:<need>``
-    and needs nothing first, in KB order: what a prerequisite against dying of that
-    need can name (Eat Cow, not Eat Plant, which would make it a chain of its own)."""
+    and needs nothing first, in KB order: what the failure summary names for a death
+    from that need (Eat Cow, not Eat Plant, which would make it a chain of its own)."""
     out = []
     for skill in kb.skills:
         if skill.skill_name == exclude or f"intrinsic:{need}" not in skill.gain:

@@ -135,9 +135,10 @@ def restore_late(
     first later step that requires one of its gains.
 
     Food, drink and energy run down as steps go by, which the symbolic state does not
-    model; a restorer run right before its user hands that step a full stomach (the
-    survival prerequisites failure analysis adds, as for Eat Plant). Each move is
-    re-run forward and kept only if the plan stays valid.
+    model; a restorer run right before its user hands that step a full stomach (a KB
+    that requires one, since failure analysis no longer adds them; see
+    ``scalar.analysis.symbolic_analyst``). Each move is re-run forward and kept only if
+    the plan stays valid.
     """
     current = list(ops)
     for op in [o for o in current if any(is_intrinsic(k) for k in o.gain)]:
