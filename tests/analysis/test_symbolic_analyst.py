@@ -9,6 +9,7 @@ from scalar.analysis.symbolic_analyst import SymbolicAnalyst, dominant_cause
 from scalar.analysis.trajectory import Change, Execution, render
 from scalar.skills import load_bundled_kb
 from scalar.skills.expressions import parse_count_expr
+from scalar.skills.schema import SURVIVAL_SHAPING, reward_of
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 REGISTRY = get_registry("classic")
@@ -253,14 +254,24 @@ def died_of(need: str, skill: str = "Eat Plant", count: int = 4):
 
 @pytest.mark.parametrize("need", ["food", "drink", "energy"])
 @pytest.mark.parametrize("skill", ["Eat Plant", "Collect Iron", "Eat Cow"])
-def test_death_by_a_need_adds_no_prerequisite_and_says_why(need, skill):
+def test_death_by_a_need_rewards_the_needs_and_adds_no_prerequisite(need, skill):
     """The paper's failure prompt: no once-per-episode achievement (Eat Cow, Collect
-    Drink) as a prerequisite against dying of a need; the skill learns to stay alive."""
+    Drink) as a prerequisite against dying of a need; the skill learns to stay alive,
+    and its reward now pays for food, drink and energy (the skill restarts)."""
     spec = KB.skill(skill)
-    revision = SymbolicAnalyst(REGISTRY).review(
-        spec, KB, evidence(skill, died_of(need, skill), "failure")
-    )
-    assert revision is not None and revision.spec == spec  # reviewed, unchanged
+    analyst = SymbolicAnalyst(REGISTRY)
+    revision = analyst.review(spec, KB, evidence(skill, died_of(need, skill), "failure"))
+    assert revision is not None and revision.spec != spec
+    assert revision.spec.requirements == spec.requirements  # no prerequisite added
+    assert revision.spec.consumption == spec.consumption and revision.spec.gain == spec.gain
+    before, after = reward_of(spec), reward_of(revision.spec)
+    assert before.survival == 0.0 and after.survival == SURVIVAL_SHAPING
+    assert after.model_copy(update={"survival": 0.0}) == before  # nothing else changed
     assert revision.details["cause"] == f"death ({need})"
     assert revision.reasons[0] == f"dominant failure: death ({need}) in 100% of 4 failures"
     assert "once-per-episode" in revision.reasons[1]
+    assert revision.reasons[2].startswith(f"reward.survival 0 -> {SURVIVAL_SHAPING:g}")
+    # reviewed again with the shaping on: unchanged, and it says why
+    again = analyst.review(revision.spec, KB, evidence(skill, died_of(need, skill), "failure"))
+    assert again is not None and again.spec == revision.spec
+    assert "already" in again.reasons[-1]

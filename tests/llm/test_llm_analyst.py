@@ -13,6 +13,7 @@ from scalar.llm.fake import ScriptedProvider
 from scalar.llm.llm_analyst import LLMAnalyst
 from scalar.skills.expressions import CountExpr
 from scalar.skills.kb import load_bundled_kb
+from scalar.skills.schema import SURVIVAL_SHAPING, reward_of
 from scalar.symbolic.registry import get_registry
 
 REGISTRY = get_registry("classic")
@@ -161,7 +162,7 @@ def test_failure_analysis_adds_known_prerequisites_only(kb) -> None:
     assert revision.reasons[0].startswith("failure analysis: The zombie")
     notes = revision.details["notes"]
     assert any("refused requirement 'intrinsic:health'" in note for note in notes)
-    assert revision.details["template"] == "analysis_failure.v3"
+    assert revision.details["template"] == "analysis_failure.v4"
     prompt = provider.requests[0].messages[0].content
     assert "success rate 0.0%" in prompt and "stone_sword" in prompt
     assert "Dominant failure: death (health) in 100% of 1 failed executions." in prompt
@@ -193,3 +194,32 @@ def test_failure_prompt_names_the_skills_that_restore_a_need(kb) -> None:
     # told not to add one against dying of a need
     assert "fire once per episode, so the skill must learn to repeat them" in prompt
     assert "do not add the achievement of a skill" in prompt
+
+
+@pytest.mark.parametrize("learn", [True, False])
+def test_an_llm_answer_to_death_by_a_need_shapes_the_reward(kb, learn) -> None:
+    """``learn_survival`` in a failure answer sets reward.survival, as the symbolic
+    analyst does, and adds no prerequisite; without it the spec stays as it was."""
+    thirsty = Execution(
+        skill="Eat Plant",
+        n=1,
+        outcome="death",
+        z_start={"achievement:PLACE_PLANT": 1},
+        z_end={"intrinsic:drink": 0, "intrinsic:health": 0},
+        changes=(Change(200, "NOOP", {"intrinsic:drink": -1}),),
+        action_counts={"NOOP": 200},
+        length=201,
+        death_cause="drink",
+    )
+    reply = answer("Eat Plant", failure_analysis="It died of thirst.", learn_survival=learn)
+    analyst, provider = analyst_for(reply)
+    spec = kb.skill("Eat Plant")
+    evidence = Evidence(kind="failure", skill="Eat Plant", n=1, executions=(thirsty,) * 2)
+    revision = analyst.review(spec, kb, evidence)
+    assert '"learn_survival": false' in provider.requests[0].messages[0].content
+    if not learn:
+        assert revision is None
+        return
+    assert revision is not None and revision.spec.requirements == spec.requirements
+    assert reward_of(revision.spec).survival == SURVIVAL_SHAPING
+    assert f"reward.survival 0 -> {SURVIVAL_SHAPING:g}" in revision.reasons

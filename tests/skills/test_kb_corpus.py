@@ -238,6 +238,12 @@ CORPUS: list[tuple[str, Callable[[dict], None], str, str]] = [
         "greater than or equal to 0",
     ),
     (
+        "survival-too-large",
+        _set([*S2, "reward", "survival"], 2),
+        "skills[2].reward.survival",
+        "less than or equal to 1",
+    ),
+    (
         "duplicate-name",
         _set([*S1, "skill_name"], "Collect Wood"),
         "skills[1].skill_name",

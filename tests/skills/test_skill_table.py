@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from scalar.skills import SkillSpec, load_bundled_kb
 from scalar.skills.compile import compile_skills, skill_done, skill_reward
 from scalar.skills.reference import reference_done, reference_reward
+from scalar.skills.schema import reward_of
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 K_MAX = 40
@@ -87,7 +88,11 @@ def synthetic_specs(draw) -> list[SkillSpec]:
             target = f"lambda n: {_decimal(draw, 2)}*n + {_decimal(draw, 3)}"
             conditions.append({"factor": factor, "op": op, "target": target})
         sparse = draw(st.sampled_from([*counts, *distances, "termination"]))
-        reward = {"sparse": sparse, "health_penalty": draw(st.sampled_from([0.0, 0.1, 0.5]))}
+        reward = {
+            "sparse": sparse,
+            "health_penalty": draw(st.sampled_from([0.0, 0.1, 0.5])),
+            "survival": draw(st.sampled_from([0.0, 0.1, 0.5])),
+        }
         if draw(st.booleans()):
             reward["dense"] = {
                 "factor": draw(st.sampled_from(distances + counts)),
@@ -146,6 +151,31 @@ def test_hand_built_states() -> None:
         1.0
     )  # termination edge
     assert float(skill_reward(table, table_id, near, near, 1)) == 0.0
+
+
+def test_survival_pays_for_the_needs_net_change() -> None:
+    """reward.survival: + per point of food, drink or energy gained, - per point lost;
+    health is the health penalty's, and a skill without survival ignores the needs."""
+    registry = get_registry("classic")
+    kb = load_bundled_kb("classic")
+    plant = kb.skill("Eat Plant")
+    shaped = plant.model_copy(
+        update={"reward": reward_of(plant).model_copy(update={"survival": 0.1})}
+    )
+    table = compile_skills([plant, shaped], registry)
+    full = dict(intrinsic__food=5, intrinsic__drink=5, intrinsic__energy=5)
+    before = _state(registry, **full)
+    drank = _state(registry, **{**full, "intrinsic__drink": 6})
+    drained = _state(registry, **{**full, "intrinsic__food": 4, "intrinsic__energy": 4})
+    slept_hurt = _state(registry, **{**full, "intrinsic__energy": 7, "intrinsic__health": 8})
+    for z, needs, health in ((drank, 1, 0), (drained, -2, 0), (slept_hurt, 2, 1)):
+        assert float(skill_reward(table, 0, before, z, 1)) == pytest.approx(-0.1 * health)
+        assert float(skill_reward(table, 1, before, z, 1)) == pytest.approx(
+            0.1 * needs - 0.1 * health
+        )
+        assert reference_reward(shaped, registry, before, z, 1) == pytest.approx(
+            0.1 * needs - 0.1 * health
+        )
 
 
 def test_padding_and_bad_ids() -> None:

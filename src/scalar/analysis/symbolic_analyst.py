@@ -16,7 +16,12 @@ Deaths from hunger, thirst or tiredness get no prerequisite, as the paper's fail
 prompt (Appendix E) has it: the skills that restore a need are known by achievements
 that fire once per episode, so as a prerequisite one is met by a drink taken hours
 before, and run at the end of a long chain it starts where the agent already dries
-out. Staying alive is learnt within the skill, which trains on (Algorithm 1).
+out. Staying alive is learnt within the skill. What the analysis changes instead is
+the skill's reward: ``reward.survival`` (SURVIVAL_SHAPING) pays each point of food,
+drink and energy restored and charges each point drained, so that eating, drinking and
+sleeping are rewarded when they happen rather than hundreds of steps later, when the
+skill's own success (a plant that ripens after 600 steps) depends on them. The
+skill restarts with it.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from scalar.analysis.revision import (
 )
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
-from scalar.skills.schema import KnowledgeBase, SkillSpec
+from scalar.skills.schema import SURVIVAL_SHAPING, KnowledgeBase, SkillSpec, reward_of
 from scalar.symbolic.registry import UNSEEN_DISTANCE, FactorRegistry
 
 GATHERED_FROM = {"wood": "TREE", "sapling": "GRASS", "drink": "WATER"}
@@ -100,8 +105,7 @@ class SymbolicAnalyst:
         cause, share = dominant_cause(fails, self.target_block(spec))
         header = f"dominant failure: {cause} in {share:.0%} of {len(fails)} failures"
         if cause in SURVIVAL_CAUSES:
-            # a review with no change, its reason kept in analysis.jsonl
-            return Revision(spec, self.name, (header, SURVIVAL_NOTE), {"cause": cause})
+            return survival_revision(spec, self.name, header, {"cause": cause, "share": share})
         wanted = self.remedies(cause, spec, kb)
         requirements = dict(spec.requirements)
         for key in wanted:
@@ -145,9 +149,24 @@ SURVIVAL_CAUSES = {f"death ({need})": need for need in ("food", "drink", "energy
 
 SURVIVAL_NOTE = (
     "no prerequisite for a survival need: its skills are known by once-per-episode "
-    "achievements, and staying alive means repeating them within this skill, which "
-    "trains on"
+    "achievements, and staying alive means repeating them within this skill"
 )
+
+
+def survival_revision(spec: SkillSpec, analyst: str, header: str, details: dict) -> Revision:
+    """The answer to deaths from a need: the skill's reward pays for the needs
+    (SURVIVAL_SHAPING), or, when it already does, an unchanged spec with the reasons."""
+    reward = reward_of(spec)
+    if reward.survival >= SURVIVAL_SHAPING:
+        note = f"reward.survival is already {reward.survival:g}: the skill trains on"
+        return Revision(spec, analyst, (header, SURVIVAL_NOTE, note), details)
+    shaped = reward.model_copy(update={"survival": SURVIVAL_SHAPING})
+    revised = spec.model_copy(update={"reward": shaped})
+    change = (
+        f"reward.survival {reward.survival:g} -> {SURVIVAL_SHAPING:g}: each point of food, "
+        "drink and energy restored pays, each point drained costs"
+    )
+    return Revision(revised, analyst, (header, SURVIVAL_NOTE, change), details)
 
 
 def restorers(kb: KnowledgeBase, need: str, exclude: str | None = None) -> list[tuple[str, str]]:

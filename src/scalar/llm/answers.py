@@ -146,3 +146,6 @@ class FailureAnswer(SuccessAnswer):
 
     failure_analysis: StrictStr = ""
     suggested_prerequisites: list[FactorName] = Field(default_factory=list)
+    learn_survival: StrictBool = False
+    """The agents die of a need: reward the skill for keeping food, drink and energy up
+    (``reward.survival``), so that it learns to eat, drink and sleep while it runs."""

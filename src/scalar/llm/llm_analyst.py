@@ -25,7 +25,13 @@ from scalar.llm.base import LLMError, Message
 from scalar.llm.templates import load_template
 from scalar.skills.expressions import CountExpr
 from scalar.skills.kb import skill_problems
-from scalar.skills.schema import GainSpec, KnowledgeBase, SkillSpec
+from scalar.skills.schema import (
+    SURVIVAL_SHAPING,
+    GainSpec,
+    KnowledgeBase,
+    SkillSpec,
+    reward_of,
+)
 from scalar.symbolic.registry import FactorRegistry
 
 if TYPE_CHECKING:
@@ -180,6 +186,11 @@ class LLMAnalyst:
         notes: list[str] = []
         req, cons = self._proposed_counts(spec, answer, evidence.n, notes)
         gained = spec.model_copy(update={"gain": self._proposed_gain(spec, answer, notes)})
+        if isinstance(answer, FailureAnswer) and answer.learn_survival:
+            reward = reward_of(spec)
+            if reward.survival < SURVIVAL_SHAPING:
+                shaped = reward.model_copy(update={"survival": SURVIVAL_SHAPING})
+                gained = gained.model_copy(update={"reward": shaped})
         gained = SkillSpec.model_validate(gained.model_dump(mode="json"))
         revised, rule_notes = apply_rules(gained, req, cons, evidence, kb, self.registry)
         errors = [p for p in skill_problems(revised, self.registry) if p.severity == "error"]
@@ -202,6 +213,9 @@ class LLMAnalyst:
             + _changes(spec.consumption, revised.consumption, "consumption")
             + _changes(_gain_counts(spec), _gain_counts(revised), "gain")
         )
+        before, after = reward_of(spec).survival, reward_of(revised).survival
+        if after != before:
+            reasons.append(f"reward.survival {before:g} -> {after:g}")
         details: dict[str, Any] = {
             "template": template_id,
             "answer": answer.model_dump(mode="json"),

@@ -3,7 +3,8 @@
 Termination and reward are data. Each skill row holds up to C conditions
 ``z[factor] op a*n + b`` (op one of GE, LE, EQ; OP_NONE pads), a sparse reward
 (progress of one factor, or the edge of the termination), an optional dense
-factor times a coefficient <= 0.01, and a health-penalty coefficient. The
+factor times a coefficient <= 0.01, a health-penalty coefficient and a survival
+coefficient on the needs' net change (food, drink, energy). The
 table is padded to K rows with a ``valid`` mask, so adding, refining or
 reordering skills changes array *values*, never shapes: a jitted caller that
 takes the table as an argument compiles once.
@@ -24,6 +25,7 @@ from flax import struct
 
 from scalar.skills.schema import (
     MAX_CONJUNCTS,
+    SURVIVAL_NEEDS,
     TERMINATION_SPARSE,
     SkillSpec,
     reward_of,
@@ -62,6 +64,8 @@ class SkillTable:
     dense_masked: jax.Array  # (K,) bool
     health_factor: jax.Array  # (K,) int32 index of intrinsic:health
     health_coef: jax.Array  # (K,) float32 reward lost per health point lost
+    need_factors: jax.Array  # (len(SURVIVAL_NEEDS),) int32 indices of food, drink, energy
+    survival_coef: jax.Array  # (K,) float32 reward per point of the needs' net change
 
     @property
     def max_skills(self) -> int:
@@ -104,6 +108,7 @@ def _fill_row(
             registry, reward.dense.factor
         )
     arrays["health_coef"][row] = reward.health_penalty
+    arrays["survival_coef"][row] = reward.survival
     arrays["valid"][row] = True
 
 
@@ -133,6 +138,8 @@ def compile_skills(
         "dense_masked": np.zeros(k, bool),
         "health_factor": np.full(k, registry.index("intrinsic:health"), np.int32),
         "health_coef": np.zeros(k, np.float32),
+        "need_factors": np.array([registry.index(name) for name in SURVIVAL_NEEDS], np.int32),
+        "survival_coef": np.zeros(k, np.float32),
     }
     for row, spec in enumerate(specs):
         _fill_row(arrays, row, spec, registry)
@@ -183,7 +190,8 @@ def _progress(
 def skill_reward(
     table: SkillTable, skill_id: jax.Array, z_prev: jax.Array, z: jax.Array, n: jax.Array
 ) -> jax.Array:
-    """sparse + (sparse == 0) * dense - health_coef * health lost (0 for padding rows)."""
+    """sparse + (sparse == 0) * dense - health_coef * health lost + survival_coef * the
+    needs' net change (0 for padding rows)."""
     row, valid = _row(table, skill_id)
     edge = conditions_hold(table, row, z, n) & ~conditions_hold(table, row, z_prev, n)
     by_factor = _progress(
@@ -197,5 +205,7 @@ def skill_reward(
     )
     health = table.health_factor[row]
     lost = jnp.maximum(z_prev[health] - z[health], 0.0)
+    needs = jnp.sum(z[table.need_factors] - z_prev[table.need_factors])
     reward = sparse + (sparse == 0.0) * dense - table.health_coef[row] * lost
+    reward = reward + table.survival_coef[row] * needs
     return jnp.where(valid, reward, 0.0).astype(jnp.float32)

@@ -8,7 +8,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from scalar.skills.schema import TERMINATION_SPARSE, SkillSpec, reward_of, termination_of
+from scalar.skills.schema import (
+    SURVIVAL_NEEDS,
+    TERMINATION_SPARSE,
+    SkillSpec,
+    reward_of,
+    termination_of,
+)
 from scalar.symbolic.registry import UNSEEN_DISTANCE, FactorRegistry
 
 
@@ -40,7 +46,8 @@ def reference_progress(
 def reference_reward(
     spec: SkillSpec, registry: FactorRegistry, z_prev: Sequence[float], z: Sequence[float], n: int
 ) -> float:
-    """sparse + (sparse == 0) * dense - health_penalty * health lost."""
+    """sparse + (sparse == 0) * dense - health_penalty * health lost + survival * the
+    needs' net change."""
     reward = reward_of(spec)
     if reward.sparse == TERMINATION_SPARSE:
         fired = reference_done(spec, registry, z, n) and not reference_done(
@@ -56,4 +63,5 @@ def reference_reward(
         )
     health = registry.index("intrinsic:health")
     lost = max(z_prev[health] - z[health], 0.0)
-    return sparse + dense - reward.health_penalty * lost
+    needs = sum(z[registry.index(name)] - z_prev[registry.index(name)] for name in SURVIVAL_NEEDS)
+    return sparse + dense - reward.health_penalty * lost + reward.survival * needs

@@ -48,6 +48,13 @@ MAX_DENSE_COEFFICIENT = 0.01
 DEFAULT_HEALTH_PENALTY = 0.1
 """Reward subtracted per point of health lost, unless a skill sets its own."""
 
+SURVIVAL_NEEDS = ("intrinsic:food", "intrinsic:drink", "intrinsic:energy")
+"""The needs that ``reward.survival`` weighs: what hunger, thirst and tiredness drain."""
+
+SURVIVAL_SHAPING = 0.1
+"""The survival weight failure analysis gives a skill whose agents die of a need: per
+point of a need, the same as a point of health (DEFAULT_HEALTH_PENALTY)."""
+
 TERMINATION_SPARSE = "termination"
 """``reward.sparse`` value meaning: reward 1 on the step the termination first holds."""
 
@@ -106,13 +113,19 @@ class DenseReward(_Spec):
 
 
 class RewardSpec(_Spec):
-    """Reward as data: sparse progress + (sparse == 0) * dense - health penalty."""
+    """Reward as data: sparse progress + (sparse == 0) * dense - health penalty
+    + survival * the needs' net change."""
 
     sparse: FactorName
     """A factor whose per-step progress is the sparse reward, or ``termination``."""
     dense: DenseReward | None = None
     health_penalty: float = Field(default=DEFAULT_HEALTH_PENALTY, ge=0, le=1, allow_inf_nan=False)
     """Reward lost per point of ``intrinsic:health`` lost."""
+    survival: float = Field(default=0.0, ge=0, le=1, allow_inf_nan=False)
+    """Reward per point of food, drink and energy gained in a step, less per point lost
+    (SURVIVAL_NEEDS' net change): eating, drinking and sleeping pay at once, and the
+    slow drain costs as it happens. 0, the default, leaves the needs out; failure
+    analysis sets SURVIVAL_SHAPING when the skill's agents die of a need."""
 
 
 class SkillSpec(_Spec):

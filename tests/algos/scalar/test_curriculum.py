@@ -6,7 +6,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import pytest
-from scalar_tasks import place_table_run
+from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
 
 from scalar.algos.ppo_trxl import TRXLConfig
 from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
@@ -19,6 +19,7 @@ from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir
 from scalar.rl.config import PPOConfig
 from scalar.skills.expressions import CountExpr
+from scalar.skills.schema import SURVIVAL_SHAPING, reward_of
 
 TRUE_KB = str(Path(__file__).parents[2] / "data" / "kb" / "classic_true_recipes.json")
 
@@ -173,3 +174,45 @@ def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_pat
     assert run.status["frames"] == 3 * 2 * 8 * 16  # two budgets of wood, one of the goal
     result = evaluate_scalar(library, cfg.env, cfg.goal, 4, episodes=2, max_steps=10)
     assert set(result["ungraduated"]) == {"Collect Wood", "Place Table"}
+
+
+class ShapeGoalOnce:
+    """Scripted analyst: the goal's first failure review turns survival shaping on."""
+
+    name = "scripted"
+
+    def __init__(self, goal: str):
+        self.goal, self.reviews = goal, []
+
+    def review(self, spec, kb, evidence):
+        self.reviews.append((spec.skill_name, evidence.kind, evidence.frames))
+        if spec.skill_name != self.goal or evidence.kind != "failure":
+            return None
+        if reward_of(spec).survival > 0:
+            return None
+        shaped = reward_of(spec).model_copy(update={"survival": SURVIVAL_SHAPING})
+        return Revision(spec.model_copy(update={"reward": shaped}), self.name, ("scripted",))
+
+
+def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path):
+    """The goal takes what remains of --total-frames; failure analysis does not wait for
+    all of it to be spent: after each frames_per_skill of it below the failure threshold
+    the goal is reviewed, and a revision restarts it with what then remains."""
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
+    total = FRAMES_PER_UPDATE * (2 + 6)  # Collect Wood's 2 updates, 6 left for the goal
+    cfg = place_table_run(
+        2, total_frames=total, goal_success=1.01, max_retrains=0, analysis=analysis
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    analyst = ShapeGoalOnce("Place Table")
+    library = train_scalar(cfg, run, analyst=analyst)
+    goal = [(kind, frames) for name, kind, frames in analyst.reviews if name == "Place Table"]
+    failures = [frames for kind, frames in goal if kind == "failure"]
+    # after 2 updates (revised: restart), after 2 more of the restart, at its end (4)
+    assert failures == [2 * FRAMES_PER_UPDATE, 2 * FRAMES_PER_UPDATE, 4 * FRAMES_PER_UPDATE]
+    wood, table = library.records
+    assert (table.skill, table.restarts, table.frames) == ("Place Table", 1, 4 * FRAMES_PER_UPDATE)
+    saved = json.loads((run.path / "library" / "meta.json").read_text())
+    spec = next(s for s in saved["kb"]["skills"] if s["skill_name"] == "Place Table")
+    assert spec["reward"]["survival"] == SURVIVAL_SHAPING
+    assert run.status["frames"] == total and run.status["state"] == "finished"

@@ -60,7 +60,7 @@ class TrainRunConfig:
     """Refinements (restarts) allowed per skill before its spec is kept as is."""
     max_retrains: int = 1
     """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
-    whose analysis changes nothing (a survival need, say), trains this many more
+    whose analysis changes nothing, trains this many more
     budgets (from where it stands) before the curriculum builds on it ungraduated."""
     seed: int = 0
     analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
@@ -348,6 +348,21 @@ def train_scalar(
                     break
             if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
                 break
+            if (
+                is_goal
+                and cfg.analysis.enabled
+                and skill_run.spent_updates % learner.derived.num_updates == 0
+                and skill_run.spent_updates < skill_run.budget
+                and tracker.rate < cfg.analysis.failure_below
+                and restarts.get(target.skill, 0) < cfg.max_restarts
+            ):
+                # the goal takes what remains of --total-frames: it is reviewed for
+                # failure after each frames_per_skill of it, not only once all is spent
+                context = {"success_rate": tracker.rate, "frames": frames}
+                outcome = analysis.on_failure(state, kb, steps, context)
+                if outcome.changed:
+                    break
+                outcome = None
         spent = skill_run.spent_updates >= skill_run.budget
         if (
             (outcome is None or not outcome.changed)
