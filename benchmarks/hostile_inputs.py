@@ -205,6 +205,17 @@ def cases(tmp: Path) -> list[tuple[str, str, list[str]]]:
     return out
 
 
+BY_DESIGN = {
+    ("run directory: history/analyze", name): why
+    for name, why in {
+        "library_garbage": "history reads specs/ only; the library is not needed",
+        "unfinished": "a live or crashed run's corrections so far are worth listing",
+        "specs_garbage": "the unreadable version is named as skipped, the rest listed",
+    }.items()
+}
+"""Cases where success (exit 0) is the right answer, with why: counted apart."""
+
+
 def classify(proc: subprocess.CompletedProcess | None) -> str:
     if proc is None:
         return "hang"
@@ -240,13 +251,15 @@ def main() -> None:
             except subprocess.TimeoutExpired:
                 proc = None
             outcome = classify(proc)
+            if outcome == "accepted" and (category, name) in BY_DESIGN:
+                outcome = "accepted by design"
             rows[(category, outcome)] += 1
-            if outcome != "clean":
+            if outcome not in ("clean", "accepted by design"):
                 tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] if proc else ["hang"]
                 bad.append(f"- {category} / {name}: {outcome}: {tail[0][:200] if tail else ''}")
             print(f"{outcome:>10}  {category} / {name}", flush=True)
     categories = sorted({c for c, _ in rows})
-    outcomes = ["clean", "traceback", "hang", "accepted"]
+    outcomes = ["clean", "accepted by design", "traceback", "hang", "accepted"]
     other = sorted({o for _, o in rows} - set(outcomes))
     head = "| category | " + " | ".join(outcomes + other) + " |"
     lines = [head, "|" + "---|" * (len(outcomes + other) + 1)]
@@ -254,7 +267,10 @@ def main() -> None:
         lines.append(f"| {c} | " + " | ".join(str(rows[(c, o)]) for o in outcomes + other) + " |")
     total = sum(rows.values())
     clean = sum(v for (c, o), v in rows.items() if o == "clean")
-    table = "\n".join(lines) + f"\n\n{clean} of {total} clean.\n" + "\n".join(bad) + "\n"
+    fine = sum(v for (c, o), v in rows.items() if o == "accepted by design")
+    summary = f"{clean} of {total} clean, {fine} accepted by design:"
+    designed = [f"- {c} / {n}: {why}" for (c, n), why in BY_DESIGN.items()]
+    table = "\n".join(lines) + f"\n\n{summary}\n" + "\n".join(designed + bad) + "\n"
     print(table)
     if args.out:
         args.out.write_text(table)

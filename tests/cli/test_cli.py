@@ -147,7 +147,7 @@ def test_baseline_refuses_to_overwrite_a_run(tiny_run):
 def test_history_lists_each_corrected_count(tmp_path):
     run = tmp_path / "run"
     (run / "specs").mkdir(parents=True)
-    (run / "config.json").write_text("{}")
+    (run / "config.json").write_text('{"algo": "scalar"}')
     (run / "status.json").write_text("{}")
     version = {
         "skill": "Place Table",
@@ -163,6 +163,14 @@ def test_history_lists_each_corrected_count(tmp_path):
     assert "lambda n: 2" in result.output and "success, 10 executions" in result.output
     result = runner.invoke(app, ["history", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "not a run directory" in result.output
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "status.json").write_text("{}")
+    for algo, words in (("ppo-fc", "is not a SCALAR run (algo: ppo-fc)"), ("ppo-magic", "unknown")):
+        (other / "config.json").write_text(json.dumps({"algo": algo}))
+        result = runner.invoke(app, ["history", str(other)])
+        lines = [x for x in result.output.splitlines() if x.strip()]
+        assert result.exit_code == 2 and len(lines) == 1 and words in result.output, result.output
     # hand-edited or truncated versions are named and skipped; the good one still shows
     (run / "specs" / "collect_wood.v1.json").write_text("[1, 2")
     (run / "specs" / "collect_wood.v2.json").write_text('{"skill": "Collect Wood", "diff": 3}')

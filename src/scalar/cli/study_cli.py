@@ -59,13 +59,16 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
     """The counts trajectory analysis corrected in a run, before and after (cf. Figure 3)."""
     from rich.table import Table
 
+    from scalar.algos import UnknownAlgorithmError, entry
     from scalar.algos.scalar.spec_history import count_changes, goal_plans, held_back
     from scalar.experiments.rundir import RunDir, RunDirError
 
     try:
-        RunDir.open(run_dir)  # a run directory whose config and status are readable
-    except RunDirError as err:
-        fail(str(err))
+        run = RunDir.open(run_dir)  # a run directory whose config and status are readable
+        if entry(run.algo).kind != "skills":
+            fail(f"{run_dir} is not a SCALAR run (algo: {run.algo}); history lists skill specs")
+    except (RunDirError, UnknownAlgorithmError) as err:
+        fail(f"{run_dir}: {err}" if isinstance(err, UnknownAlgorithmError) else str(err))
     skipped: list[str] = []
     rows = count_changes(run_dir, skipped)
     if skipped:
