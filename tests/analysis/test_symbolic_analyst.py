@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from scalar.analysis.revision import Evidence, apply_rules
+from scalar.analysis.revision import Evidence, apply_rules, spec_diff
 from scalar.analysis.symbolic_analyst import SymbolicAnalyst, dominant_cause
 from scalar.analysis.trajectory import Change, Execution, render
 from scalar.skills import load_bundled_kb
@@ -267,6 +267,8 @@ def test_death_by_a_need_rewards_the_needs_and_adds_no_prerequisite(need, skill)
     before, after = reward_of(spec), reward_of(revision.spec)
     assert before.survival == 0.0 and after.survival == SURVIVAL_SHAPING
     assert after.model_copy(update={"survival": 0.0}) == before  # nothing else changed
+    # what RUN_DIR/specs, scalar history and the report show
+    assert spec_diff(spec, revision.spec) == {"reward": {"survival": ["0", "0.1"]}}
     assert revision.details["cause"] == f"death ({need})"
     assert revision.reasons[0] == f"dominant failure: death ({need}) in 100% of 4 failures"
     assert "once-per-episode" in revision.reasons[1]

@@ -21,7 +21,7 @@ from typing import Literal, Protocol
 
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
-from scalar.skills.schema import KnowledgeBase, SkillSpec
+from scalar.skills.schema import KnowledgeBase, SkillSpec, reward_of
 from scalar.symbolic.registry import FactorRegistry
 
 EvidenceKind = Literal["success", "failure"]
@@ -113,7 +113,8 @@ def expression_like(old: CountExpr | None, value: float, n: int) -> CountExpr:
 
 
 def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
-    """Per field, key -> [before, after] for every count that changed."""
+    """Per field, key -> [before, after] for every count that changed (and the reward's
+    survival weight, the one reward term analysis revises)."""
     out: dict[str, dict[str, list]] = {}
     for name in ("requirements", "consumption"):
         a, b = getattr(old, name), getattr(new, name)
@@ -130,6 +131,9 @@ def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
         out["gain"] = {
             k: [ga.get(k), gb.get(k)] for k in sorted(set(ga) | set(gb)) if ga.get(k) != gb.get(k)
         }
+    survival = [f"{reward_of(s).survival:g}" for s in (old, new)]
+    if survival[0] != survival[1]:
+        out["reward"] = {"survival": survival}
     return out
 
 
