@@ -41,7 +41,13 @@ from scalar.analysis.revision import (
 )
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
-from scalar.skills.schema import SURVIVAL_SHAPING, KnowledgeBase, SkillSpec, reward_of
+from scalar.skills.schema import (
+    SURVIVAL_SHAPING,
+    KnowledgeBase,
+    SkillSpec,
+    reward_of,
+    shaped_for_survival,
+)
 from scalar.symbolic.registry import UNSEEN_DISTANCE, FactorRegistry
 
 GATHERED_FROM = {"wood": "TREE", "sapling": "GRASS", "drink": "WATER"}
@@ -156,14 +162,12 @@ SURVIVAL_NOTE = (
 def survival_revision(spec: SkillSpec, analyst: str, header: str, details: dict) -> Revision:
     """The answer to deaths from a need: the skill's reward pays for the needs
     (SURVIVAL_SHAPING), or, when it already does, an unchanged spec with the reasons."""
-    reward = reward_of(spec)
-    if reward.survival >= SURVIVAL_SHAPING:
-        note = f"reward.survival is already {reward.survival:g}: the skill trains on"
+    revised, before = shaped_for_survival(spec), reward_of(spec).survival
+    if revised == spec:
+        note = f"reward.survival is already {before:g}: the skill trains on"
         return Revision(spec, analyst, (header, SURVIVAL_NOTE, note), details)
-    shaped = reward.model_copy(update={"survival": SURVIVAL_SHAPING})
-    revised = spec.model_copy(update={"reward": shaped})
     change = (
-        f"reward.survival {reward.survival:g} -> {SURVIVAL_SHAPING:g}: each point of food, "
+        f"reward.survival {before:g} -> {SURVIVAL_SHAPING:g}: each point of food, "
         "drink and energy restored pays, each point drained costs"
     )
     return Revision(revised, analyst, (header, SURVIVAL_NOTE, change), details)

@@ -25,13 +25,7 @@ from scalar.llm.base import LLMError, Message
 from scalar.llm.templates import load_template
 from scalar.skills.expressions import CountExpr
 from scalar.skills.kb import skill_problems
-from scalar.skills.schema import (
-    SURVIVAL_SHAPING,
-    GainSpec,
-    KnowledgeBase,
-    SkillSpec,
-    reward_of,
-)
+from scalar.skills.schema import GainSpec, KnowledgeBase, SkillSpec, reward_of, shaped_for_survival
 from scalar.symbolic.registry import FactorRegistry
 
 if TYPE_CHECKING:
@@ -187,10 +181,7 @@ class LLMAnalyst:
         req, cons = self._proposed_counts(spec, answer, evidence.n, notes)
         gained = spec.model_copy(update={"gain": self._proposed_gain(spec, answer, notes)})
         if isinstance(answer, FailureAnswer) and answer.learn_survival:
-            reward = reward_of(spec)
-            if reward.survival < SURVIVAL_SHAPING:
-                shaped = reward.model_copy(update={"survival": SURVIVAL_SHAPING})
-                gained = gained.model_copy(update={"reward": shaped})
+            gained = shaped_for_survival(gained)
         gained = SkillSpec.model_validate(gained.model_dump(mode="json"))
         revised, rule_notes = apply_rules(gained, req, cons, evidence, kb, self.registry)
         errors = [p for p in skill_problems(revised, self.registry) if p.severity == "error"]

@@ -210,6 +210,17 @@ def reward_of(spec: SkillSpec) -> RewardSpec:
     return RewardSpec(sparse=TERMINATION_SPARSE if spec.ephemeral else spec.primary_gain)
 
 
+def shaped_for_survival(spec: SkillSpec) -> SkillSpec:
+    """``spec`` whose reward pays for the needs (``reward.survival`` at least
+    SURVIVAL_SHAPING): what failure analysis makes of a skill whose agents die of one."""
+    reward = reward_of(spec)
+    if reward.survival >= SURVIVAL_SHAPING:
+        return spec
+    return spec.model_copy(
+        update={"reward": reward.model_copy(update={"survival": SURVIVAL_SHAPING})}
+    )
+
+
 def skill_json_schema(factor_names: list[str] | None = None) -> dict[str, Any]:
     """JSON Schema of one skill, for LLM structured output.
 
