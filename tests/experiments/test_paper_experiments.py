@@ -51,7 +51,9 @@ def test_table_2_has_its_three_columns_per_variant():
         "table_3_wood",
     }
     columns = {c.labels["column"] for c in cells}
-    assert columns == {"SCALAR + analysis", "SCALAR (--no-analysis)", "PPO-FC, equal frames"}
+    assert columns == {"SCALAR + analysis", "SCALAR (--no-analysis)", "PPO-FC at equal frames"}
+    # a comma in a column label means several columns (Table 1's goals): one column each
+    assert not any("," in column for column in columns)
     changed = [c for c in cells if c.labels["row"] == "table_3_wood"]
     assert all("--recipes table_3_wood" in shlex.join(c.argv) for c in changed)
 

@@ -230,7 +230,7 @@ def recipe_cells(setting: Setting) -> list[Cell]:
             ),
             Cell(
                 f"{variant}/ppo-fc",
-                {"row": variant, "column": "PPO-FC, equal frames", "achievement": goal},
+                {"row": variant, "column": "PPO-FC at equal frames", "achievement": goal},
                 _baseline(setting, "ppo-fc", *changed),
                 kind="baseline",
                 frames_like=scalar,
