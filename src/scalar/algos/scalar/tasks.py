@@ -1,0 +1,70 @@
+"""Which task the curriculum trains next, the routing bound its plans compile to, and
+how the skill in training is doing: the planning side of the curriculum loop
+(:mod:`scalar.algos.scalar.curriculum`), kept apart from the loop itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from scalar.algos.scalar.learner import ScalarConfig
+from scalar.planner import plan as make_plan
+from scalar.skills import KnowledgeBase
+
+
+@dataclass
+class SkillProgress:
+    """Running success statistics of the skill in training."""
+
+    window: int = 8
+    successes: list[float] = field(default_factory=list)
+    attempts: list[float] = field(default_factory=list)
+    frames: list[float] = field(default_factory=list)
+    episodes: list[float] = field(default_factory=list)
+
+    def add(self, metrics: dict) -> None:
+        self.successes = (self.successes + [float(metrics["target_successes"])])[-self.window :]
+        self.attempts = (self.attempts + [float(metrics["target_attempts"])])[-self.window :]
+        self.frames = (self.frames + [float(metrics["frames"])])[-self.window :]
+        self.episodes = (self.episodes + [float(metrics["episodes"])])[-self.window :]
+
+    @property
+    def episode_length(self) -> float | None:
+        """Mean env steps per chain episode over the window (None before any ended)."""
+        ended = sum(self.episodes)
+        return sum(self.frames) / ended if ended else None
+
+    @property
+    def count(self) -> float:
+        return sum(self.attempts)
+
+    @property
+    def rate(self) -> float:
+        return sum(self.successes) / self.count if self.count else 0.0
+
+
+def routing_bound(
+    scalar: ScalarConfig, kb: KnowledgeBase, goal: str, merge: bool = False
+) -> ScalarConfig:
+    """ScalarConfig with max_active = distinct skills of the goal plan (+2 for refinements).
+
+    Every curriculum plan is a prefix of the goal plan, so this bounds the experts in
+    a batch; a tighter bound means less routing padding.
+    """
+    if scalar.max_active is not None:
+        return scalar
+    distinct = len({s.skill for s in make_plan(kb, goal, merge_ephemeral=merge).steps})
+    return replace(scalar, max_active=min(scalar.max_plan, distinct + 2))
+
+
+def next_task(kb: KnowledgeBase, goal: str, trained: set[str], max_plan: int, merge: bool = False):
+    """(target step index, plan steps) for the first untrained skill toward ``goal``
+    (``merge``: with ephemeral substitution, whose folded skills need no training)."""
+    full = make_plan(kb, goal, merge_ephemeral=merge)
+    for i, step in enumerate(full.steps):
+        if step.skill not in trained:
+            prefix = full.steps[: i + 1]
+            if len(prefix) > max_plan:
+                raise ValueError(f"plan to {step.skill!r} has {len(prefix)} steps > max_plan")
+            return i, prefix, i == len(full.steps) - 1
+    return None, full.steps, True
