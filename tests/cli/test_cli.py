@@ -268,3 +268,18 @@ def test_a_scalar_runs_plain_progress_lines_say_how_long_is_left():
     # 1M skill frames and 15M run frames left at 5,000 SPS
     assert lines[1].endswith("total 5,000,000/20,000,000  ETA skill ≤ 3m20s, run ≤ 50m00s")
     assert lines[3].endswith("total 5,000,000  ETA ?")
+
+
+def test_history_prints_both_goal_plans_each_after_its_label(tmp_path, monkeypatch):
+    import scalar.algos.scalar.spec_history as study
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text('{"algo": "scalar"}')
+    (run / "status.json").write_text("{}")
+    plan = ["Collect Wood(3)", "Place Table(1)"]
+    monkeypatch.setattr(study, "goal_plans", lambda _run: (plan, plan))
+    result = runner.invoke(app, ["history", str(run)])
+    assert result.exit_code == 0, result.output
+    assert "goal plan with the starting KB: Collect Wood(3) -> Place Table(1)" in result.output
+    assert "goal plan as trained (unchanged): Collect Wood(3) -> Place Table(1)" in result.output

@@ -81,10 +81,10 @@ def history_cmd(run_dir: Path = typer.Argument(..., help="A SCALAR run directory
     plans = goal_plans(run_dir)
     if plans is not None:
         before, after = plans
-        console.print("goal plan with the starting KB: " + " -> ".join(before), soft_wrap=True)
         same = " (unchanged)" if before == after else ""
-        label = f"goal plan as trained{same}:"
-        console.print(f"{label:<32}" + " -> ".join(after), soft_wrap=True)
+        labels = ("goal plan with the starting KB:", f"goal plan as trained{same}:")
+        for label, plan in zip(labels, (before, after), strict=True):
+            console.print(f"{label} " + " -> ".join(plan), soft_wrap=True)
     for line in held_back(run_dir):
         console.print(f"held back: {line}", soft_wrap=True)
     if not rows:

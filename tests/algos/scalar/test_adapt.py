@@ -72,8 +72,7 @@ def test_a_changed_recipe_is_adopted_without_retraining(finished_run, monkeypatc
     result = CliRunner().invoke(app, ["history", str(run.path)])
     assert result.exit_code == 0, result.output
     assert "goal plan with the starting KB: Collect Wood(2) -> Place Table(1)" in result.output
-    assert "goal plan as trained:" in result.output
-    assert "Collect Wood(3) -> Place Table(1)" in result.output
+    assert "goal plan as trained: Collect Wood(3) -> Place Table(1)" in result.output
     # a second look at the same executions changes nothing
     result = CliRunner().invoke(app, ["analyze", str(run.path)])
     assert result.exit_code == 0 and "unchanged" in result.output
