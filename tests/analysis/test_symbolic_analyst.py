@@ -246,6 +246,9 @@ def test_render_has_the_paper_sections():
     assert Execution.from_dict(place_table().to_dict()) == place_table()
 
 
+NEEDS = ("food", "drink", "energy")
+
+
 def died_of(need: str, skill: str = "Eat Plant", count: int = 4):
     change = Change(300, "NOOP", {f"intrinsic:{need}": -1, "intrinsic:health": -9})
     start = {f"intrinsic:{need}": 1, "intrinsic:health": 9, "achievement:PLACE_PLANT": 1}
@@ -254,10 +257,10 @@ def died_of(need: str, skill: str = "Eat Plant", count: int = 4):
 
 @pytest.mark.parametrize("need", ["food", "drink", "energy"])
 @pytest.mark.parametrize("skill", ["Eat Plant", "Collect Iron", "Eat Cow"])
-def test_death_by_a_need_rewards_the_needs_and_adds_no_prerequisite(need, skill):
+def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill):
     """The paper's failure prompt: no once-per-episode achievement (Eat Cow, Collect
     Drink) as a prerequisite against dying of a need; the skill learns to stay alive,
-    and its reward now pays for food, drink and energy (the skill restarts)."""
+    and its reward now pays for the need it died of, that one only (the skill restarts)."""
     spec = KB.skill(skill)
     analyst = SymbolicAnalyst(REGISTRY)
     revision = analyst.review(spec, KB, evidence(skill, died_of(need, skill), "failure"))
@@ -266,14 +269,28 @@ def test_death_by_a_need_rewards_the_needs_and_adds_no_prerequisite(need, skill)
     assert revision.spec.consumption == spec.consumption and revision.spec.gain == spec.gain
     before, after = reward_of(spec), reward_of(revision.spec)
     assert before.survival == 0.0 and after.survival == SURVIVAL_SHAPING
-    assert after.model_copy(update={"survival": 0.0}) == before  # nothing else changed
+    assert after.survival_needs == (need,) and after.weighed_needs() == (need,)
+    unshaped = after.model_copy(update={"survival": 0.0, "survival_needs": None})
+    assert unshaped == before  # nothing else changed
     # what RUN_DIR/specs, scalar history and the report show
-    assert spec_diff(spec, revision.spec) == {"reward": {"survival": ["0", "0.1"]}}
+    assert spec_diff(spec, revision.spec) == {"reward": {"survival": ["0", f"0.1 {need}"]}}
     assert revision.details["cause"] == f"death ({need})"
     assert revision.reasons[0] == f"dominant failure: death ({need}) in 100% of 4 failures"
     assert "once-per-episode" in revision.reasons[1]
-    assert revision.reasons[2].startswith(f"reward.survival 0 -> {SURVIVAL_SHAPING:g}")
+    assert revision.reasons[2].startswith(f"reward.survival 0 -> 0.1 {need}")
     # reviewed again with the shaping on: unchanged, and it says why
     again = analyst.review(revision.spec, KB, evidence(skill, died_of(need, skill), "failure"))
     assert again is not None and again.spec == revision.spec
     assert "already" in again.reasons[-1]
+    # a later review that finds another need behind the deaths adds it, in table order
+    other = next(n for n in ("food", "drink", "energy") if n != need)
+    more = analyst.review(revision.spec, KB, evidence(skill, died_of(other, skill), "failure"))
+    assert more is not None and more.spec != revision.spec
+    weighed = reward_of(more.spec).weighed_needs()
+    assert set(weighed) == {need, other} and list(weighed) == sorted(weighed, key=NEEDS.index)
+    assert reward_of(more.spec).survival == SURVIVAL_SHAPING
+    # all three named: stored as the default (absent), which weighs every need
+    third = next(n for n in ("food", "drink", "energy") if n not in (need, other))
+    last = analyst.review(more.spec, KB, evidence(skill, died_of(third, skill), "failure"))
+    assert reward_of(last.spec).survival_needs is None
+    assert reward_of(last.spec).weighed_needs() == NEEDS

@@ -162,7 +162,7 @@ def test_failure_analysis_adds_known_prerequisites_only(kb) -> None:
     assert revision.reasons[0].startswith("failure analysis: The zombie")
     notes = revision.details["notes"]
     assert any("refused requirement 'intrinsic:health'" in note for note in notes)
-    assert revision.details["template"] == "analysis_failure.v4"
+    assert revision.details["template"] == "analysis_failure.v5"
     prompt = provider.requests[0].messages[0].content
     assert "success rate 0.0%" in prompt and "stone_sword" in prompt
     assert "Dominant failure: death (health) in 100% of 1 failed executions." in prompt
@@ -198,8 +198,9 @@ def test_failure_prompt_names_the_skills_that_restore_a_need(kb) -> None:
 
 @pytest.mark.parametrize("learn", [True, False])
 def test_an_llm_answer_to_death_by_a_need_shapes_the_reward(kb, learn) -> None:
-    """``learn_survival`` in a failure answer sets reward.survival, as the symbolic
-    analyst does, and adds no prerequisite; without it the spec stays as it was."""
+    """``learn_survival`` in a failure answer sets reward.survival for the need the
+    deaths point to, as the symbolic analyst does, and adds no prerequisite; without it
+    the spec stays as it was."""
     thirsty = Execution(
         skill="Eat Plant",
         n=1,
@@ -222,4 +223,6 @@ def test_an_llm_answer_to_death_by_a_need_shapes_the_reward(kb, learn) -> None:
         return
     assert revision is not None and revision.spec.requirements == spec.requirements
     assert reward_of(revision.spec).survival == SURVIVAL_SHAPING
-    assert f"reward.survival 0 -> {SURVIVAL_SHAPING:g}" in revision.reasons
+    # the need comes from the recorded deaths, as the symbolic analyst has it
+    assert reward_of(revision.spec).survival_needs == ("drink",)
+    assert f"reward.survival 0 -> {SURVIVAL_SHAPING:g} drink" in revision.reasons

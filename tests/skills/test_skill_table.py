@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pydantic import ValidationError
 
 from scalar.skills import SkillSpec, load_bundled_kb
 from scalar.skills.compile import compile_skills, skill_done, skill_reward
 from scalar.skills.reference import reference_done, reference_reward
-from scalar.skills.schema import reward_of
+from scalar.skills.schema import RewardSpec, reward_of
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 K_MAX = 40
@@ -93,6 +94,9 @@ def synthetic_specs(draw) -> list[SkillSpec]:
             "health_penalty": draw(st.sampled_from([0.0, 0.1, 0.5])),
             "survival": draw(st.sampled_from([0.0, 0.1, 0.5])),
         }
+        needs = draw(st.sampled_from([None, ["drink"], ["food", "energy"], ["energy", "drink"]]))
+        if needs is not None:
+            reward["survival_needs"] = needs
         if draw(st.booleans()):
             reward["dense"] = {
                 "factor": draw(st.sampled_from(distances + counts)),
@@ -153,29 +157,47 @@ def test_hand_built_states() -> None:
     assert float(skill_reward(table, table_id, near, near, 1)) == 0.0
 
 
-def test_survival_pays_for_the_needs_net_change() -> None:
-    """reward.survival: + per point of food, drink or energy gained, - per point lost;
-    health is the health penalty's, and a skill without survival ignores the needs."""
+def test_survival_pays_for_the_weighed_needs_net_change() -> None:
+    """reward.survival: + per point of a weighed need gained, - per point lost (all three
+    when survival_needs is absent); health is the health penalty's, and a skill without
+    survival ignores the needs."""
     registry = get_registry("classic")
     kb = load_bundled_kb("classic")
     plant = kb.skill("Eat Plant")
-    shaped = plant.model_copy(
-        update={"reward": reward_of(plant).model_copy(update={"survival": 0.1})}
-    )
-    table = compile_skills([plant, shaped], registry)
+
+    def shaped(**update):
+        reward = reward_of(plant).model_copy(update={"survival": 0.1, **update})
+        return plant.model_copy(update={"reward": reward})
+
+    specs = [
+        plant,
+        shaped(),
+        shaped(survival_needs=("drink",)),
+        shaped(survival_needs=("food", "energy")),
+    ]
+    table = compile_skills(specs, registry)
     full = dict(intrinsic__food=5, intrinsic__drink=5, intrinsic__energy=5)
     before = _state(registry, **full)
     drank = _state(registry, **{**full, "intrinsic__drink": 6})
     drained = _state(registry, **{**full, "intrinsic__food": 4, "intrinsic__energy": 4})
     slept_hurt = _state(registry, **{**full, "intrinsic__energy": 7, "intrinsic__health": 8})
-    for z, needs, health in ((drank, 1, 0), (drained, -2, 0), (slept_hurt, 2, 1)):
-        assert float(skill_reward(table, 0, before, z, 1)) == pytest.approx(-0.1 * health)
-        assert float(skill_reward(table, 1, before, z, 1)) == pytest.approx(
-            0.1 * needs - 0.1 * health
-        )
-        assert reference_reward(shaped, registry, before, z, 1) == pytest.approx(
-            0.1 * needs - 0.1 * health
-        )
+    cases = (  # z, net change per spec (none, all, drink, food+energy), health lost
+        (drank, (0, 1, 1, 0), 0),
+        (drained, (0, -2, 0, -2), 0),
+        (slept_hurt, (0, 2, 0, 2), 1),
+    )
+    for z, needs, health in cases:
+        for row, (spec, net) in enumerate(zip(specs, needs, strict=True)):
+            expected = 0.1 * net - 0.1 * health
+            assert float(skill_reward(table, row, before, z, 1)) == pytest.approx(expected)
+            assert reference_reward(spec, registry, before, z, 1) == pytest.approx(expected)
+
+
+def test_survival_needs_are_validated() -> None:
+    reward = reward_of(load_bundled_kb("classic").skill("Eat Plant")).model_dump()
+    for bad, words in ((["drink", "drink"], "twice"), (["sleep"], "sleep"), ([], "at least 1")):
+        with pytest.raises(ValidationError, match=words):
+            RewardSpec.model_validate({**reward, "survival": 0.1, "survival_needs": bad})
 
 
 def test_padding_and_bad_ids() -> None:

@@ -21,7 +21,7 @@ from typing import Literal, Protocol
 
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
-from scalar.skills.schema import KnowledgeBase, SkillSpec, reward_of
+from scalar.skills.schema import KnowledgeBase, SkillSpec, reward_of, survival_text
 from scalar.symbolic.registry import FactorRegistry
 
 EvidenceKind = Literal["success", "failure"]
@@ -131,7 +131,7 @@ def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
         out["gain"] = {
             k: [ga.get(k), gb.get(k)] for k in sorted(set(ga) | set(gb)) if ga.get(k) != gb.get(k)
         }
-    survival = [f"{reward_of(s).survival:g}" for s in (old, new)]
+    survival = [survival_text(reward_of(s)) for s in (old, new)]
     if survival[0] != survival[1]:
         out["reward"] = {"survival": survival}
     return out

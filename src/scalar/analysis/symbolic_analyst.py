@@ -17,11 +17,13 @@ prompt (Appendix E) has it: the skills that restore a need are known by achievem
 that fire once per episode, so as a prerequisite one is met by a drink taken hours
 before, and run at the end of a long chain it starts where the agent already dries
 out. Staying alive is learnt within the skill. What the analysis changes instead is
-the skill's reward: ``reward.survival`` (SURVIVAL_SHAPING) pays each point of food,
-drink and energy restored and charges each point drained, so that eating, drinking and
-sleeping are rewarded when they happen rather than hundreds of steps later, when the
-skill's own success (a plant that ripens after 600 steps) depends on them. The
-skill restarts with it.
+the skill's reward: ``reward.survival`` (SURVIVAL_SHAPING) pays each point of the need
+the agents died of restored and charges each point drained, so that drinking (say) is
+rewarded when it happens rather than hundreds of steps later, when the skill's own
+success (a plant that ripens after 600 steps) depends on it. The skill restarts with
+it. Each later review that finds another need behind the deaths adds that need. All
+three at once would pay for every nap: measured on Eat Plant, agents then slept
+whenever a point of energy was to be had, and zombies killed them asleep.
 """
 
 from __future__ import annotations
@@ -42,11 +44,11 @@ from scalar.analysis.revision import (
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
 from scalar.skills.schema import (
-    SURVIVAL_SHAPING,
     KnowledgeBase,
     SkillSpec,
     reward_of,
     shaped_for_survival,
+    survival_text,
 )
 from scalar.symbolic.registry import UNSEEN_DISTANCE, FactorRegistry
 
@@ -111,7 +113,8 @@ class SymbolicAnalyst:
         cause, share = dominant_cause(fails, self.target_block(spec))
         header = f"dominant failure: {cause} in {share:.0%} of {len(fails)} failures"
         if cause in SURVIVAL_CAUSES:
-            return survival_revision(spec, self.name, header, {"cause": cause, "share": share})
+            details = {"cause": cause, "share": share}
+            return survival_revision(spec, SURVIVAL_CAUSES[cause], self.name, header, details)
         wanted = self.remedies(cause, spec, kb)
         requirements = dict(spec.requirements)
         for key in wanted:
@@ -159,18 +162,27 @@ SURVIVAL_NOTE = (
 )
 
 
-def survival_revision(spec: SkillSpec, analyst: str, header: str, details: dict) -> Revision:
-    """The answer to deaths from a need: the skill's reward pays for the needs
-    (SURVIVAL_SHAPING), or, when it already does, an unchanged spec with the reasons."""
-    revised, before = shaped_for_survival(spec), reward_of(spec).survival
+def survival_revision(
+    spec: SkillSpec, need: str, analyst: str, header: str, details: dict
+) -> Revision:
+    """The answer to deaths from ``need``: the skill's reward pays for it
+    (SURVIVAL_SHAPING, that need added to the ones it weighs), or, when it already
+    does, an unchanged spec with the reasons."""
+    revised = shaped_for_survival(spec, need)
+    before, after = survival_text(reward_of(spec)), survival_text(reward_of(revised))
     if revised == spec:
-        note = f"reward.survival is already {before:g}: the skill trains on"
+        note = f"reward.survival already pays for {need} ({before}): the skill trains on"
         return Revision(spec, analyst, (header, SURVIVAL_NOTE, note), details)
     change = (
-        f"reward.survival {before:g} -> {SURVIVAL_SHAPING:g}: each point of food, "
-        "drink and energy restored pays, each point drained costs"
+        f"reward.survival {before} -> {after}: each point of {need} restored pays, "
+        "each point drained costs"
     )
     return Revision(revised, analyst, (header, SURVIVAL_NOTE, change), details)
+
+
+def death_need(fails: list[Execution], block: str | None) -> str | None:
+    """The need whose running out dominates ``fails``, if one does."""
+    return SURVIVAL_CAUSES.get(dominant_cause(fails, block)[0]) if fails else None
 
 
 def restorers(kb: KnowledgeBase, need: str, exclude: str | None = None) -> list[tuple[str, str]]:

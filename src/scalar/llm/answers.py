@@ -147,5 +147,6 @@ class FailureAnswer(SuccessAnswer):
     failure_analysis: StrictStr = ""
     suggested_prerequisites: list[FactorName] = Field(default_factory=list)
     learn_survival: StrictBool = False
-    """The agents die of a need: reward the skill for keeping food, drink and energy up
-    (``reward.survival``), so that it learns to eat, drink and sleep while it runs."""
+    """The agents die of a need: reward the skill for keeping that need up
+    (``reward.survival``, for the need the recorded deaths point to), so that it learns
+    to eat, drink or sleep while it runs."""

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from scalar.analysis.attribution import Attribution
 from scalar.analysis.revision import Evidence, Revision, apply_rules, provided_gains
-from scalar.analysis.symbolic_analyst import SymbolicAnalyst, failure_summary
+from scalar.analysis.symbolic_analyst import SymbolicAnalyst, death_need, failure_summary
 from scalar.analysis.trajectory import render_many
 from scalar.llm import context
 from scalar.llm.answers import FailureAnswer, SuccessAnswer
@@ -25,7 +25,14 @@ from scalar.llm.base import LLMError, Message
 from scalar.llm.templates import load_template
 from scalar.skills.expressions import CountExpr
 from scalar.skills.kb import skill_problems
-from scalar.skills.schema import GainSpec, KnowledgeBase, SkillSpec, reward_of, shaped_for_survival
+from scalar.skills.schema import (
+    GainSpec,
+    KnowledgeBase,
+    SkillSpec,
+    reward_of,
+    shaped_for_survival,
+    survival_text,
+)
 from scalar.symbolic.registry import FactorRegistry
 
 if TYPE_CHECKING:
@@ -181,7 +188,10 @@ class LLMAnalyst:
         req, cons = self._proposed_counts(spec, answer, evidence.n, notes)
         gained = spec.model_copy(update={"gain": self._proposed_gain(spec, answer, notes)})
         if isinstance(answer, FailureAnswer) and answer.learn_survival:
-            gained = shaped_for_survival(gained)
+            fails = [e for e in evidence.executions if not e.success]
+            block = SymbolicAnalyst(self.registry).target_block(spec)
+            # the need the recorded deaths point to; all three when none dominates
+            gained = shaped_for_survival(gained, death_need(fails, block))
         gained = SkillSpec.model_validate(gained.model_dump(mode="json"))
         revised, rule_notes = apply_rules(gained, req, cons, evidence, kb, self.registry)
         errors = [p for p in skill_problems(revised, self.registry) if p.severity == "error"]
@@ -204,9 +214,9 @@ class LLMAnalyst:
             + _changes(spec.consumption, revised.consumption, "consumption")
             + _changes(_gain_counts(spec), _gain_counts(revised), "gain")
         )
-        before, after = reward_of(spec).survival, reward_of(revised).survival
+        before, after = survival_text(reward_of(spec)), survival_text(reward_of(revised))
         if after != before:
-            reasons.append(f"reward.survival {before:g} -> {after:g}")
+            reasons.append(f"reward.survival {before} -> {after}")
         details: dict[str, Any] = {
             "template": template_id,
             "answer": answer.model_dump(mode="json"),

@@ -25,6 +25,7 @@ from flax import struct
 
 from scalar.skills.schema import (
     MAX_CONJUNCTS,
+    NEED_NAMES,
     SURVIVAL_NEEDS,
     TERMINATION_SPARSE,
     SkillSpec,
@@ -65,7 +66,7 @@ class SkillTable:
     health_factor: jax.Array  # (K,) int32 index of intrinsic:health
     health_coef: jax.Array  # (K,) float32 reward lost per health point lost
     need_factors: jax.Array  # (len(SURVIVAL_NEEDS),) int32 indices of food, drink, energy
-    survival_coef: jax.Array  # (K,) float32 reward per point of the needs' net change
+    survival_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward per point of each need
 
     @property
     def max_skills(self) -> int:
@@ -108,7 +109,8 @@ def _fill_row(
             registry, reward.dense.factor
         )
     arrays["health_coef"][row] = reward.health_penalty
-    arrays["survival_coef"][row] = reward.survival
+    weighed = reward.weighed_needs()
+    arrays["survival_coef"][row] = [reward.survival * (n in weighed) for n in NEED_NAMES]
     arrays["valid"][row] = True
 
 
@@ -139,7 +141,7 @@ def compile_skills(
         "health_factor": np.full(k, registry.index("intrinsic:health"), np.int32),
         "health_coef": np.zeros(k, np.float32),
         "need_factors": np.array([registry.index(name) for name in SURVIVAL_NEEDS], np.int32),
-        "survival_coef": np.zeros(k, np.float32),
+        "survival_coef": np.zeros((k, len(SURVIVAL_NEEDS)), np.float32),
     }
     for row, spec in enumerate(specs):
         _fill_row(arrays, row, spec, registry)
@@ -205,7 +207,7 @@ def skill_reward(
     )
     health = table.health_factor[row]
     lost = jnp.maximum(z_prev[health] - z[health], 0.0)
-    needs = jnp.sum(z[table.need_factors] - z_prev[table.need_factors])
+    needs = z[table.need_factors] - z_prev[table.need_factors]  # (len(SURVIVAL_NEEDS),)
     reward = sparse + (sparse == 0.0) * dense - table.health_coef[row] * lost
-    reward = reward + table.survival_coef[row] * needs
+    reward = reward + jnp.dot(table.survival_coef[row], needs)
     return jnp.where(valid, reward, 0.0).astype(jnp.float32)

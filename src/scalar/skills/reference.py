@@ -9,7 +9,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from scalar.skills.schema import (
-    SURVIVAL_NEEDS,
     TERMINATION_SPARSE,
     SkillSpec,
     reward_of,
@@ -47,7 +46,7 @@ def reference_reward(
     spec: SkillSpec, registry: FactorRegistry, z_prev: Sequence[float], z: Sequence[float], n: int
 ) -> float:
     """sparse + (sparse == 0) * dense - health_penalty * health lost + survival * the
-    needs' net change."""
+    weighed needs' net change."""
     reward = reward_of(spec)
     if reward.sparse == TERMINATION_SPARSE:
         fired = reference_done(spec, registry, z, n) and not reference_done(
@@ -63,5 +62,6 @@ def reference_reward(
         )
     health = registry.index("intrinsic:health")
     lost = max(z_prev[health] - z[health], 0.0)
-    needs = sum(z[registry.index(name)] - z_prev[registry.index(name)] for name in SURVIVAL_NEEDS)
+    weighed = [f"intrinsic:{need}" for need in reward.weighed_needs()]
+    needs = sum(z[registry.index(name)] - z_prev[registry.index(name)] for name in weighed)
     return sparse + dense - reward.health_penalty * lost + reward.survival * needs

@@ -48,8 +48,13 @@ MAX_DENSE_COEFFICIENT = 0.01
 DEFAULT_HEALTH_PENALTY = 0.1
 """Reward subtracted per point of health lost, unless a skill sets its own."""
 
-SURVIVAL_NEEDS = ("intrinsic:food", "intrinsic:drink", "intrinsic:energy")
-"""The needs that ``reward.survival`` weighs: what hunger, thirst and tiredness drain."""
+NEED_NAMES = ("food", "drink", "energy")
+"""The survival needs, in SkillTable column order: what hunger, thirst and tiredness drain."""
+
+SURVIVAL_NEEDS = tuple(f"intrinsic:{need}" for need in NEED_NAMES)
+"""Their factors: the needs that ``reward.survival`` can weigh."""
+
+SurvivalNeed = Literal["food", "drink", "energy"]
 
 SURVIVAL_SHAPING = 0.1
 """The survival weight failure analysis gives a skill whose agents die of a need: per
@@ -122,10 +127,27 @@ class RewardSpec(_Spec):
     health_penalty: float = Field(default=DEFAULT_HEALTH_PENALTY, ge=0, le=1, allow_inf_nan=False)
     """Reward lost per point of ``intrinsic:health`` lost."""
     survival: float = Field(default=0.0, ge=0, le=1, allow_inf_nan=False)
-    """Reward per point of food, drink and energy gained in a step, less per point lost
-    (SURVIVAL_NEEDS' net change): eating, drinking and sleeping pay at once, and the
-    slow drain costs as it happens. 0, the default, leaves the needs out; failure
-    analysis sets SURVIVAL_SHAPING when the skill's agents die of a need."""
+    """Reward per point of a weighed need gained in a step, less per point lost (the
+    needs' net change): eating, drinking or sleeping pays at once, and the slow drain
+    costs as it happens. 0, the default, leaves the needs out; failure analysis sets
+    SURVIVAL_SHAPING when the skill's agents die of a need."""
+    survival_needs: tuple[SurvivalNeed, ...] | None = Field(default=None, min_length=1)
+    """Which needs ``survival`` weighs; None (absent): all three. Failure analysis names
+    the need its agents died of, one more per review: paying for every need at once
+    teaches an agent to sleep whenever a point of energy is to be had, where zombies
+    kill it."""
+
+    @field_validator("survival_needs")
+    @classmethod
+    def _distinct_needs(cls, value):
+        if value is not None and len(set(value)) != len(value):
+            raise ValueError("survival_needs names a need twice")
+        return value
+
+    def weighed_needs(self) -> tuple[str, ...]:
+        """The needs ``survival`` weighs, in NEED_NAMES order."""
+        named = NEED_NAMES if self.survival_needs is None else self.survival_needs
+        return tuple(need for need in NEED_NAMES if need in named)
 
 
 class SkillSpec(_Spec):
@@ -210,15 +232,32 @@ def reward_of(spec: SkillSpec) -> RewardSpec:
     return RewardSpec(sparse=TERMINATION_SPARSE if spec.ephemeral else spec.primary_gain)
 
 
-def shaped_for_survival(spec: SkillSpec) -> SkillSpec:
-    """``spec`` whose reward pays for the needs (``reward.survival`` at least
-    SURVIVAL_SHAPING): what failure analysis makes of a skill whose agents die of one."""
+def shaped_for_survival(spec: SkillSpec, need: str | None = None) -> SkillSpec:
+    """``spec`` whose reward pays for ``need`` (``reward.survival`` at least
+    SURVIVAL_SHAPING): what failure analysis makes of a skill whose agents die of it.
+
+    An unshaped skill is shaped for that need alone (``need=None``: all three); a shaped
+    one adds it to the needs it weighs. ``spec`` itself when it already pays for it.
+    """
     reward = reward_of(spec)
-    if reward.survival >= SURVIVAL_SHAPING:
+    if need is not None and need not in NEED_NAMES:
+        raise ValueError(f"unknown survival need {need!r} (one of {', '.join(NEED_NAMES)})")
+    if reward.survival < SURVIVAL_SHAPING:
+        needs = None if need is None else (need,)
+    elif need is None or need in reward.weighed_needs():
         return spec
-    return spec.model_copy(
-        update={"reward": reward.model_copy(update={"survival": SURVIVAL_SHAPING})}
-    )
+    else:
+        needs = tuple(n for n in NEED_NAMES if n in (*reward.weighed_needs(), need))
+    needs = None if needs == NEED_NAMES else needs
+    update = {"survival": max(reward.survival, SURVIVAL_SHAPING), "survival_needs": needs}
+    return spec.model_copy(update={"reward": reward.model_copy(update=update)})
+
+
+def survival_text(reward: RewardSpec) -> str:
+    """``reward``'s survival term in one token: ``0``, ``0.1`` (all needs), ``0.1 drink``."""
+    if reward.survival == 0 or reward.survival_needs is None:
+        return f"{reward.survival:g}"
+    return f"{reward.survival:g} {'+'.join(reward.weighed_needs())}"
 
 
 def skill_json_schema(factor_names: list[str] | None = None) -> dict[str, Any]:
