@@ -15,7 +15,7 @@ inventory holds 5 wood", as the paper's Phase 3b termination does.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import (
     BaseModel,
@@ -48,13 +48,13 @@ MAX_DENSE_COEFFICIENT = 0.01
 DEFAULT_HEALTH_PENALTY = 0.1
 """Reward subtracted per point of health lost, unless a skill sets its own."""
 
-NEED_NAMES = ("food", "drink", "energy")
+SurvivalNeed = Literal["food", "drink", "energy"]
+
+NEED_NAMES: tuple[str, ...] = get_args(SurvivalNeed)
 """The survival needs, in SkillTable column order: what hunger, thirst and tiredness drain."""
 
 SURVIVAL_NEEDS = tuple(f"intrinsic:{need}" for need in NEED_NAMES)
 """Their factors: the needs that ``reward.survival`` can weigh."""
-
-SurvivalNeed = Literal["food", "drink", "energy"]
 
 SURVIVAL_SHAPING = 0.1
 """The survival weight failure analysis gives a skill whose agents die of a need: per
