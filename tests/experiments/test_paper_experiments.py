@@ -81,6 +81,33 @@ def test_bad_requests_are_one_line_errors(tmp_path):
         run_experiment("reset", Setting("classic", SCALES["smoke"]), tmp_path / "stray")
 
 
+def test_frames_per_skill_and_eval_every_resize_a_scale(tmp_path, monkeypatch):
+    """--frames-per-skill and --eval-every reach every run of the experiment, are
+    recorded, and a rerun that asks for other sizes is refused."""
+    from scalar.experiments import runner as runner_mod
+
+    def run_nothing(cells, *args, **kwargs):
+        raise ExperimentError("stopped before its first run")
+
+    monkeypatch.setattr(runner_mod, "run_local", run_nothing)
+    cli = CliRunner()
+    out = tmp_path / "exp"
+    args = ["experiment", "reset", "--scale", "cpu", "--out", str(out)]
+    result = cli.invoke(app, [*args, "--frames-per-skill", "500000", "--eval-every", "0"])
+    assert result.exit_code == 2 and "stopped before its first run" in result.output
+    spec = json.loads((out / "experiment.json").read_text())
+    assert spec["frames_per_skill"] == 500_000 and spec["eval_every"] == 0
+    for cell in spec["cells"]:
+        argv = " ".join(cell["argv"])
+        assert "--frames-per-skill 500000" in argv and "--eval-every 0" in argv
+    result = cli.invoke(app, [*args, "--frames-per-skill", "400000", "--eval-every", "0"])
+    assert result.exit_code == 2 and "frames_per_skill=500000, not 400000" in result.output
+    result = cli.invoke(app, [*args, "--frames-per-skill", "0"])
+    assert result.exit_code == 2 and "--frames-per-skill must be >= 1" in result.output
+    result = cli.invoke(app, [*args, "--eval-every", "-1"])
+    assert result.exit_code == 2 and "--eval-every must be >= 0" in result.output
+
+
 EVERY = os.environ.get("SCALAR_TEST_EXPERIMENTS") == "all"
 """``make test-experiments``: every experiment at smoke scale (about 30 runs, each a
 child process that traces Craftax anew: too long for ``make test``, which runs

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -27,6 +28,12 @@ def experiment_cmd(
     out: Path | None = typer.Option(
         None, help="Experiment directory (default: runs/exp-NAME-...)."
     ),
+    frames_per_skill: int | None = typer.Option(
+        None, help="Frames per skill of its SCALAR runs, instead of the scale's (cpu: 1M)."
+    ),
+    eval_every: int | None = typer.Option(
+        None, help="A curve point every N frames in each run (0: no curves); default the scale's."
+    ),
     executor: str = typer.Option("local", help="local (one run after another) or ray."),
     ray_address: str | None = typer.Option(
         None, help="Ray cluster to run on (ray: default, a local cluster on this machine)."
@@ -48,7 +55,13 @@ def experiment_cmd(
         fail(f"--kb {kb}: no such file")
     if seeds is not None and seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")
-    setting = Setting(env, SCALES[scale], goal, str(kb.absolute()) if kb else None)
+    if frames_per_skill is not None and frames_per_skill < 1:
+        fail(f"--frames-per-skill must be >= 1, got {frames_per_skill}")
+    if eval_every is not None and eval_every < 0:
+        fail(f"--eval-every must be >= 0, got {eval_every}")
+    changes = {"frames_per_skill": frames_per_skill, "eval_every": eval_every}
+    sized = replace(SCALES[scale], **{k: v for k, v in changes.items() if v is not None})
+    setting = Setting(env, sized, goal, str(kb.absolute()) if kb else None)
     exp_dir = out or Path("runs") / f"exp-{name}-{env}-{scale}"
     console.print(f"experiment {name} ({EXPERIMENTS[name].title}) into {exp_dir}")
     try:

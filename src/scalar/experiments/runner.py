@@ -212,6 +212,8 @@ def experiment_spec(exp: Experiment, setting: Setting, seeds: int, cells: list[C
         "goal": setting.goal,
         "kb": setting.kb,
         "seeds": seeds,
+        "frames_per_skill": setting.scale.frames_per_skill,
+        "eval_every": setting.scale.eval_every,
         "cells": [asdict(c) for c in cells],
     }
 
@@ -233,6 +235,12 @@ def check_spec(exp_dir: Path, spec: dict) -> None:
             raise ExperimentError(
                 f"{exp_dir} is experiment {old.get('experiment') if isinstance(old, dict) else '?'} "
                 f"with {key}={was!r}, not {spec[key]!r}; choose another --out"
+            )
+    for key in ("frames_per_skill", "eval_every"):  # recorded since these became flags
+        if key in old and old[key] != spec[key]:
+            raise ExperimentError(
+                f"{exp_dir} is experiment {old.get('experiment')} with {key}={old[key]!r}, "
+                f"not {spec[key]!r}; choose another --out"
             )
 
 
