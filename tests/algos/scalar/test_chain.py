@@ -82,3 +82,6 @@ def test_already_satisfied_steps_are_skipped(chain):
     state = _edit(state, [2], wood=3, wood_pickaxe=1)
     state, info = step(jax.random.PRNGKey(1), state, jnp.zeros(4, jnp.int32), table, plan, 1.0)
     assert bool(info.success[2]) and bool(info.done[2])
+    # it is an attempt of the target as well: successes never outnumber attempts
+    assert bool(info.reached_end[2]) and not bool(info.on_target[2])
+    assert (info.reached_end | ~info.success).all()

@@ -79,7 +79,7 @@ class ChainInfo(NamedTuple):
     skill: jnp.ndarray  # skill id that acted
     on_target: jnp.ndarray  # the target skill acted
     success: jnp.ndarray  # the target skill succeeded this step
-    reached_end: jnp.ndarray  # an episode that had reached the target ended
+    reached_end: jnp.ndarray  # an episode that had reached the target (or succeeded) ended
     restored_now: jnp.ndarray  # the env now continues from its saved frontier
     saved: jnp.ndarray  # the env saved its frontier this step
     step_done: jnp.ndarray  # (N, P) plan step completed this step
@@ -236,7 +236,9 @@ class ChainEnv:
             skill=skill,
             on_target=ptr == target,
             success=success,
-            reached_end=done & (ptr == target),
+            # a success skipped to from an earlier step is an attempt too, so that
+            # successes never outnumber attempts (the graduation rate stays a rate)
+            reached_end=done & ((ptr == target) | success),
             restored_now=restore,
             saved=reached,
             step_done=onehot & finished_step[:, None],
