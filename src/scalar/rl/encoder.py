@@ -153,35 +153,86 @@ def structured_matmul(x: jnp.ndarray, kernel: jnp.ndarray, layout: ObsLayout | N
         table = jnp.concatenate([jnp.zeros((cells, 1, hidden), kernel.dtype), rows], axis=1)
         table = table.reshape(cells * (size + 1), hidden)
 
-        out = out + _gather_sum(table, codes, hidden)
+        out = out + _gather_sum(table, codes)
     return out.reshape(*lead, hidden)
 
 
-ROW_BLOCK_BYTES = 256 * 1024
+ROW_BLOCK_BYTES = 512 * 1024
 """Accumulator size per block of rows in :func:`_gather_sum`: small enough to stay in
 a core's cache while every cell's rows are added to it."""
 
 
-def _gather_sum(table: jnp.ndarray, codes: jnp.ndarray, hidden: int) -> jnp.ndarray:
+def _unroll(cells: int) -> int:
+    """Cells added per iteration of :func:`_gather_sum`'s loop: the largest divisor of
+    ``cells`` up to 9 (Classic's 63 and Craftax's 99 cells: 9)."""
+    return next(u for u in range(9, 0, -1) if cells % u == 0)
+
+
+def _blocks(n: int, hidden: int) -> tuple[int, int]:
+    """(rows per block, blocks) for :func:`_gather_sum` over ``n`` rows."""
+    block = max(8, min(n, ROW_BLOCK_BYTES // (4 * hidden)))
+    return block, -(-n // block)
+
+
+@jax.custom_vjp
+def _gather_sum(table: jnp.ndarray, codes: jnp.ndarray) -> jnp.ndarray:
     """(N, H): the sum over cells c of ``table[codes[:, c]]``; codes (N, cells).
 
     Rows are taken in blocks, and within a block one (rows, H) gather per cell is added
     to an accumulator that stays in cache. A single (N, cells, H) gather is several
     times slower on XLA:CPU (it materialises every row before summing), and so is an
-    accumulator of all N rows once it outgrows the cache.
+    accumulator of all N rows once it outgrows the cache. The loop over cells is
+    unrolled: at 16384 rows and width 512 one iteration per cell spent half its time in
+    the loop itself (156 ms against 64–73 ms unrolled by 7–9, blocks of 512 KiB–1 MiB).
+    The gradient (:func:`_scatter_rows`) keeps a loop of one cell per iteration: the
+    transpose of the unrolled loop was slower than that.
     """
-    n, cells = codes.shape
-    block = max(8, min(n, ROW_BLOCK_BYTES // (4 * hidden)))
-    blocks = -(-n // block)
+    (n, cells), hidden = codes.shape, table.shape[1]
+    block, blocks = _blocks(n, hidden)
     padded = jnp.pad(codes, ((0, blocks * block - n), (0, 0))).reshape(blocks, block, cells)
 
     def one_block(block_codes):
         def add_cell(c, acc):
             return acc + jnp.take(table, block_codes[:, c], axis=0, mode="clip")
 
-        return jax.lax.fori_loop(0, cells, add_cell, jnp.zeros((block, hidden), table.dtype))
+        zeros = jnp.zeros((block, hidden), table.dtype)
+        return jax.lax.fori_loop(0, cells, add_cell, zeros, unroll=_unroll(cells))
 
     return jax.lax.map(one_block, padded).reshape(blocks * block, hidden)[:n]
+
+
+def _scatter_rows(codes: jnp.ndarray, grad: jnp.ndarray, rows: int) -> jnp.ndarray:
+    """(rows, H): the gradient of :func:`_gather_sum` for its table, given the output's
+    ``grad`` (N, H): each row of ``grad`` added into the table row of every cell's code,
+    block by block so that a block of ``grad`` stays in cache across the cells."""
+    (n, cells), hidden = codes.shape, grad.shape[1]
+    block, blocks = _blocks(n, hidden)
+    pad = blocks * block - n  # padded rows carry a zero gradient
+    codes = jnp.pad(codes, ((0, pad), (0, 0))).reshape(blocks, block, cells)
+    grad = jnp.pad(grad, ((0, pad), (0, 0))).reshape(blocks, block, hidden)
+
+    def one_block(table_grad, xs):
+        block_codes, block_grad = xs
+
+        def add_cell(c, acc):
+            return acc.at[block_codes[:, c]].add(block_grad, mode="clip")
+
+        return jax.lax.fori_loop(0, cells, add_cell, table_grad), None
+
+    zeros = jnp.zeros((rows, hidden), grad.dtype)
+    return jax.lax.scan(one_block, zeros, (codes, grad))[0]
+
+
+def _gather_sum_fwd(table, codes):
+    return _gather_sum(table, codes), (codes, table)
+
+
+def _gather_sum_bwd(res, grad):
+    codes, table = res
+    return _scatter_rows(codes, grad, table.shape[0]), None
+
+
+_gather_sum.defvjp(_gather_sum_fwd, _gather_sum_bwd)
 
 
 class ObsDense(nn.Module):
