@@ -218,6 +218,11 @@ def experiment_spec(exp: Experiment, setting: Setting, seeds: int, cells: list[C
     }
 
 
+SPEC_KEYS = ("experiment", "env", "scale", "goal", "kb", "seeds")
+SIZE_KEYS = ("frames_per_skill", "eval_every")
+"""What a rerun must ask for as the experiment directory's ``experiment.json`` did."""
+
+
 def check_spec(exp_dir: Path, spec: dict) -> None:
     """A rerun must ask for the same experiment as the one EXP_DIR holds."""
     path = exp_dir / "experiment.json"
@@ -229,18 +234,14 @@ def check_spec(exp_dir: Path, spec: dict) -> None:
         old = json.loads(path.read_text())
     except (OSError, ValueError) as err:
         raise ExperimentError(f"{path}: unreadable ({err})") from None
-    for key in ("experiment", "env", "scale", "goal", "kb", "seeds"):
+    for key in (*SPEC_KEYS, *SIZE_KEYS):
+        if key in SIZE_KEYS and not (isinstance(old, dict) and key in old):
+            continue  # an experiment.json from before the sizes became flags
         if not isinstance(old, dict) or old.get(key) != spec[key]:
             was = old.get(key) if isinstance(old, dict) else None
             raise ExperimentError(
                 f"{exp_dir} is experiment {old.get('experiment') if isinstance(old, dict) else '?'} "
                 f"with {key}={was!r}, not {spec[key]!r}; choose another --out"
-            )
-    for key in ("frames_per_skill", "eval_every"):  # recorded since these became flags
-        if key in old and old[key] != spec[key]:
-            raise ExperimentError(
-                f"{exp_dir} is experiment {old.get('experiment')} with {key}={old[key]!r}, "
-                f"not {spec[key]!r}; choose another --out"
             )
 
 
