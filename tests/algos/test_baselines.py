@@ -26,8 +26,7 @@ TINY = {"num_envs": 8, "hidden": 16, "num_steps": 16, "num_minibatches": 2}
 EXTRA = {"ppo-trxl": {"embed": 16, "num_heads": 2, "memory_len": 8, "window_grad": 8}}
 """Settings beyond TINY that an algorithm needs at these sizes."""
 FRAMES = 12 * 8 * 16
-"""12 updates. The crash test and the kill test train the same program (the frames set
-the learning-rate anneal, a constant in it), so the second finds it compiled."""
+"""12 updates."""
 
 
 def test_every_registry_entry_loads_with_paper_and_cpu_presets():
@@ -53,6 +52,23 @@ def test_baseline_help_lists_the_registry():
     assert result.exit_code == 2 and "lr must be a finite number" in result.output
     result = runner.invoke(app, ["baseline", "ppo-fc", "--set", "warp=9"])
     assert result.exit_code == 2 and "no field 'warp'" in result.output
+
+
+def test_runs_that_differ_only_in_frames_share_one_program():
+    """The frame budget enters the update as data (the lr anneal's and ε's horizon in
+    the state), so a baseline at other ``--frames`` (an experiment's PPO-FC at the
+    frames SCALAR used) finds its program compiled instead of compiling anew."""
+    algorithm = get_algorithm("ppo-fc")
+    config = algorithm.preset("cpu", **TINY)
+    env = _env()
+    programs, horizons = set(), []
+    for frames in (FRAMES, 5 * FRAMES):
+        learner = algorithm.make_learner(env, config, frames)
+        state = learner.init(jax.random.PRNGKey(0))
+        horizons.append(float(state.horizon))
+        programs.add(hash(learner.update.lower(state).as_text()))
+    assert horizons == [12.0, 60.0]
+    assert len(programs) == 1
 
 
 class Crash(RuntimeError):

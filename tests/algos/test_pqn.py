@@ -42,6 +42,9 @@ def test_epsilon_decays_linearly_then_holds():
     cfg = QConfig(eps_start=1.0, eps_finish=0.1, eps_decay=0.5)
     values = [float(epsilon(cfg, jnp.int32(u), 100)) for u in (0, 25, 50, 99)]
     np.testing.assert_allclose(values, [1.0, 0.55, 0.1, 0.1], atol=1e-6)
+    # the horizon is the state's (traced) number of updates, not a constant of the program
+    traced = jax.jit(lambda h: epsilon(cfg, jnp.int32(25), h))(jnp.float32(100))
+    np.testing.assert_allclose(float(traced), 0.55, atol=1e-6)
     q = jnp.tile(jnp.array([[0.0, 1.0, 0.0]]), (4000, 1))
     greedy = epsilon_greedy(jax.random.PRNGKey(0), q, jnp.float32(0.0))
     assert bool((greedy == 1).all())

@@ -75,6 +75,7 @@ class PPOFCLearner(PPOSkeleton):
             hyper=PPOHyper.from_config(self.config),
             key=key,
             update_step=jnp.zeros((), jnp.int32),
+            horizon=self.horizon(),
             aux=aux,
         )
 

@@ -139,6 +139,7 @@ class PPORNNLearner(PPOSkeleton):
             hyper=PPOHyper.from_config(self.config),
             key=key,
             update_step=jnp.zeros((), jnp.int32),
+            horizon=self.horizon(),
         )
 
     def _act(self, params, memory: Memory, obs):

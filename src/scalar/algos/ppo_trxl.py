@@ -176,6 +176,7 @@ class PPOTRXLLearner(PPOSkeleton):
             hyper=PPOHyper.from_config(self.config),
             key=key,
             update_step=jnp.zeros((), jnp.int32),
+            horizon=self.horizon(),
         )
 
     # -- skeleton hooks ---------------------------------------------------------------

@@ -110,9 +110,9 @@ def td_loss(q_values: jnp.ndarray, actions: jnp.ndarray, targets: jnp.ndarray) -
     return 0.5 * jnp.mean(jnp.square(chosen - jax.lax.stop_gradient(targets)))
 
 
-def epsilon(config: QConfig, update_step: jnp.ndarray, num_updates: int) -> jnp.ndarray:
+def epsilon(config: QConfig, update_step: jnp.ndarray, num_updates) -> jnp.ndarray:
     """Linear decay from ``eps_start`` to ``eps_finish`` over ``eps_decay`` of the updates."""
-    span = max(config.eps_decay * num_updates, 1.0)
+    span = jnp.maximum(config.eps_decay * num_updates, 1.0)
     frac = jnp.clip(update_step / span, 0.0, 1.0)
     return config.eps_start + frac * (config.eps_finish - config.eps_start)
 

@@ -42,6 +42,9 @@ class QState:
     runner: Runner
     key: jax.Array
     update_step: jnp.ndarray  # () int32
+    horizon: jnp.ndarray
+    """() float32: the run's number of updates, which ε and the lr decay over (data, so
+    runs that differ only in ``--frames`` share one compilation)."""
 
 
 @struct.dataclass
@@ -93,6 +96,7 @@ class QSkeleton(MultiUpdate):
             runner=runner,
             key=key,
             update_step=jnp.zeros((), jnp.int32),
+            horizon=jnp.float32(self.derived.num_updates),
         )
 
     def collect(self, state: QState, key: jax.Array, eps: jnp.ndarray):
@@ -127,7 +131,7 @@ class QSkeleton(MultiUpdate):
 
     def _update(self, state: QState):
         self.trace_count += 1  # runs only while tracing
-        cfg, num_updates = self.config, self.derived.num_updates
+        cfg, num_updates = self.config, state.horizon
         key, roll_key, epoch_key = jax.random.split(state.key, 3)
         eps = epsilon(cfg, state.update_step, num_updates)
         runner, rollout, stats = self.collect(state, roll_key, eps)

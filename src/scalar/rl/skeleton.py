@@ -63,6 +63,9 @@ class LearnerState:
     hyper: PPOHyper
     key: jax.Array
     update_step: jnp.ndarray  # () int32
+    horizon: jnp.ndarray
+    """() float32: the updates the lr anneals over (the run's). Data, not a constant of the
+    program, so runs that differ only in ``--frames`` share one compilation."""
     aux: Any = ()
     """Algorithm-specific state that is trained or tracked (RND's predictor, normalisers)."""
 
@@ -113,7 +116,7 @@ def make_optimizer(max_grad_norm: float) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=1e-5))
 
 
-def annealed_lr(base_lr: jnp.ndarray, update_step: jnp.ndarray, num_updates: int, anneal: bool):
+def annealed_lr(base_lr: jnp.ndarray, update_step: jnp.ndarray, num_updates, anneal: bool):
     """Linear anneal from ``base_lr`` to 0 over ``num_updates`` updates."""
     if not anneal:
         return base_lr
@@ -361,7 +364,11 @@ class PPOSkeleton(MultiUpdate):
 
     def anneal_horizon(self, state):
         """Updates over which the lr anneals to 0: the run's (SCALAR: the skill's budget)."""
-        return self.derived.num_updates
+        return state.horizon
+
+    def horizon(self) -> jnp.ndarray:
+        """The run's number of updates, as the state carries it."""
+        return jnp.float32(self.derived.num_updates)
 
     def learning_rates(self, state, lr):
         """The lr the epochs apply: a scalar, or a prefix tree of the trained params."""
