@@ -162,6 +162,15 @@ def test_update_compiles_once_and_records_with_memory(classic_env, task):
     record = make_recorder(learner, 16)
     (chain, memory), trace = record(state, (state.chain, state.memory), jax.random.PRNGKey(2), True)
     assert trace.action.shape == (16, N) and memory.count.shape == (N,)
+    # a round that continues the last one is the same program (``fresh`` is data)
+    _, again = record(state, (chain, memory), jax.random.PRNGKey(3), False)
+    assert record._cache_size() == 1
+    # it continues the episodes: an env that did not end starts where it stopped
+    going = ~np.asarray(trace.done[-1])
+    assert going.any()
+    np.testing.assert_array_equal(
+        np.asarray(again.z[0])[going], np.asarray(trace.z_next[-1])[going]
+    )
 
 
 def test_restore_windows_without_restarts_are_the_plain_layout():

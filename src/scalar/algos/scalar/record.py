@@ -31,7 +31,8 @@ class Trace(NamedTuple):
 
 
 def make_recorder(learner, num_steps: int):
-    """A jitted ``(state, carry, key, fresh) -> (carry, Trace)`` for ``learner`` (a ScalarLearner).
+    """A jitted ``(state, carry, key, fresh) -> (carry, Trace)`` for ``learner`` (a ScalarLearner);
+    ``fresh`` is a traced bool.
 
     ``carry`` = (chain, memory) is where the recording starts: the learner's
     ``(state.chain, state.memory)`` the first time (``fresh=True`` starts every env on
@@ -40,20 +41,29 @@ def make_recorder(learner, num_steps: int):
     """
     chain_env, net = learner.chain, learner.net
 
-    def record(state, carry, key: jax.Array, fresh: bool):
-        plan, table = state.plan, state.table
+    def restart(state, chain, memory, key):
+        key, restart_key = jax.random.split(key)
+        chain = chain_env.restart(
+            restart_key, chain, state.table, state.plan, state.hyper.reset_prob
+        )
+        memory = net.empty_memory(chain_env.num_envs)
+        if learner.memory_restores:
+            n = chain_env.num_envs
+            memory = replace_rows(chain.restored, memory, chain.frontier.agent, n)
+        return chain, memory, key
+
+    def record(state, carry, key: jax.Array, fresh: jax.Array):
+        plan = state.plan
         chain, memory = carry
         memory = net.refresh(state.params, memory)
         if learner.memory_restores:
             agent = net.refresh(state.params, chain.frontier.agent)
             chain = chain.replace(frontier=chain.frontier.replace(agent=agent))
-        if fresh:
-            key, restart_key = jax.random.split(key)
-            chain = chain_env.restart(restart_key, chain, table, plan, state.hyper.reset_prob)
-            memory = net.empty_memory(chain_env.num_envs)
-            if learner.memory_restores:
-                n = chain_env.num_envs
-                memory = replace_rows(chain.restored, memory, chain.frontier.agent, n)
+        # ``fresh`` is data, not a static argument: the first round and the rounds that
+        # continue it are one program (one compilation, not two)
+        chain, memory, key = jax.lax.cond(
+            fresh, restart, lambda _, c, m, k: (c, m, k), state, chain, memory, key
+        )
 
         def step(carry, step_key):
             chain_state, memory = carry
@@ -72,4 +82,4 @@ def make_recorder(learner, num_steps: int):
         keys = jax.random.split(key, num_steps)
         return jax.lax.scan(step, (chain, memory), keys)
 
-    return jax.jit(record, static_argnums=3)
+    return jax.jit(record)

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 
 from scalar.algos.scalar.record import make_recorder
 from scalar.analysis.attribution import Attribution, absorbed_part
@@ -124,7 +125,7 @@ class TrajectoryAnalysis:
         carry, traces, found = (state.chain, state.memory), [], {}
         for round_ in range(self.rounds):
             key = jax.random.fold_in(state.key, 7919 + 1009 * salt + round_)
-            carry, trace = self._record(state, carry, key, round_ == 0)
+            carry, trace = self._record(state, carry, key, jnp.bool_(round_ == 0))
             traces.append(jax.device_get(trace))
             unfinished = None if success else self.cfg.record_steps // 2
             found = extract(
