@@ -71,6 +71,24 @@ def test_eval_writes_rates_with_standard_errors(tiny_run):
     assert len(data["achievements"]) == 22
 
 
+def test_every_checkpoint_of_a_network_evaluates_with_one_program(tiny_run):
+    """The saved parameters are an argument of the evaluation program, not constants
+    baked into it: a second checkpoint (or seed) finds the program compiled."""
+    import jax
+
+    from scalar.experiments.evaluate import Evaluator
+    from scalar.rl.checkpoint import load_saved_policy
+
+    programs = set()
+    for ckpt in sorted((tiny_run / "checkpoints").iterdir()):
+        policy_of, params, env_cfg, _ = load_saved_policy(ckpt)
+        evaluator = Evaluator(env_cfg, policy_of, "ppo-fc", episodes=4, max_steps=8, chunk=8)
+        key = jax.random.PRNGKey(0)
+        carry = jax.eval_shape(evaluator._start, params, key)
+        programs.add(hash(evaluator._run.lower(params, carry, key).as_text()))
+    assert len(programs) == 1
+
+
 def test_recipes_are_recorded_and_honoured_by_baseline_and_eval(tmp_path):
     out = tmp_path / "changed"
     args = ["baseline", "ppo-fc", "--frames", "512", "--num-envs", "8", "--hidden", "16"]

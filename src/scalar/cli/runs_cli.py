@@ -284,15 +284,17 @@ def eval_cmd(
     EVALUATE[kind](opened, episodes, seed, max_steps, out, changed)
 
 
-def _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target) -> None:
+def _run_eval(env_cfg, policy_of, params, name, episodes, seed, max_steps, target) -> None:
     from scalar import jaxcache
     from scalar.cli.progress import EvalProgress, print_eval_table
-    from scalar.experiments.evaluate import evaluate
+    from scalar.experiments.evaluate import evaluate_saved
     from scalar.experiments.rundir import write_json_atomic
 
     jaxcache.enable()
     with EvalProgress(episodes, console) as bar:
-        result = evaluate(env_cfg, policy, name, episodes, seed, max_steps, progress=bar.update)
+        result = evaluate_saved(
+            env_cfg, policy_of, params, name, episodes, seed, max_steps, progress=bar.update
+        )
     print_eval_table(result)
     if target:
         write_json_atomic(Path(target), result.to_dict())
@@ -325,21 +327,21 @@ def _eval_random(env, episodes, seed, max_steps, out, recipes=None) -> None:
 
     env_cfg = EnvConfig(name=env, recipes=recipes)
     policy = random_policy(CraftaxEnv(env_cfg).num_actions)
-    _run_eval(env_cfg, policy, "random", episodes, seed, max_steps, out)
+    _run_eval(env_cfg, lambda _: policy, (), "random", episodes, seed, max_steps, out)
 
 
 def _eval_baseline(run, episodes, seed, max_steps, out, changed=None) -> None:
     from scalar.experiments.rundir import RunDirError
-    from scalar.rl.checkpoint import CheckpointError, load_policy
+    from scalar.rl.checkpoint import CheckpointError, load_saved_policy
 
     try:
-        policy, env_cfg, meta = load_policy(run.require_finished())
+        policy_of, params, env_cfg, meta = load_saved_policy(run.require_finished())
     except (RunDirError, CheckpointError) as err:
         fail(str(err))
     name = f"{meta['algo']}@{meta.get('frames', '?')}"
     env_cfg = changed.apply(env_cfg) if changed else env_cfg
     target = out or run.path / eval_file(changed)
-    _run_eval(env_cfg, policy, name, episodes, seed, max_steps, target)
+    _run_eval(env_cfg, policy_of, params, name, episodes, seed, max_steps, target)
 
 
 def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:

@@ -148,6 +148,16 @@ def restore_into(template: Any, saved: Any, where: str) -> Any:
 
 def load_policy(path: str | Path):
     """(Policy, env config, meta) from a checkpoint directory, through the registry."""
+    policy_of, params, env, meta = load_saved_policy(path)
+    return policy_of(params), env, meta
+
+
+def load_saved_policy(path: str | Path):
+    """(policy_of, params, env config, meta): ``policy_of(params)`` is the Policy.
+
+    Evaluation traces ``policy_of`` with the parameters as an argument, so every
+    checkpoint of one network runs the same compiled program (parameters baked into
+    the program as constants would compile anew per checkpoint)."""
     from scalar.algos import get_algorithm
     from scalar.envs.craftax import EnvConfig
     from scalar.rl.algorithm import UnknownAlgorithmError, config_from_dict
@@ -162,4 +172,4 @@ def load_policy(path: str | Path):
     except (UnknownAlgorithmError, ValueError) as err:
         raise CheckpointError(f"{path}: {err}") from None
     params = read_item(path, "state")["params"]
-    return algorithm.make_policy(network, params), env, meta
+    return (lambda p: algorithm.make_policy(network, p)), params, env, meta
