@@ -22,18 +22,15 @@ from scalar.rl.checkpoint import read_item, state_dict
 
 runner = CliRunner()
 BASELINES = names("baseline")
-TINY = {"num_envs": 8, "hidden": 16, "num_steps": 16, "num_minibatches": 2}
-EXTRA = {"ppo-trxl": {"embed": 16, "num_heads": 2, "memory_len": 8, "window_grad": 8}}
-"""Settings beyond TINY that an algorithm needs at these sizes."""
 FRAMES = 12 * 8 * 16
-"""12 updates."""
+"""12 updates at the smoke preset (8 envs x 16 steps), the size of every test's runs."""
 
 
-def test_every_registry_entry_loads_with_paper_and_cpu_presets():
+def test_every_registry_entry_loads_with_paper_cpu_and_smoke_presets():
     for name, entry in REGISTRY.items():
         algorithm = get_algorithm(name)
         assert algorithm.name == name
-        assert {"paper", "cpu"} <= set(algorithm.presets)
+        assert {"paper", "cpu", "smoke"} <= set(algorithm.presets)
         if entry.kind == "baseline":
             assert algorithm.make_learner and algorithm.make_policy and algorithm.network_type
     assert get_algorithm("PPO_FC").name == "ppo-fc"
@@ -59,7 +56,7 @@ def test_runs_that_differ_only_in_frames_share_one_program():
     the state), so a baseline at other ``--frames`` (an experiment's PPO-FC at the
     frames SCALAR used) finds its program compiled instead of compiling anew."""
     algorithm = get_algorithm("ppo-fc")
-    config = algorithm.preset("cpu", **TINY)
+    config = algorithm.preset("smoke")
     env = _env()
     programs, horizons = set(), []
     for frames in (FRAMES, 5 * FRAMES):
@@ -78,7 +75,7 @@ class Crash(RuntimeError):
 @pytest.mark.parametrize("algo", BASELINES)
 def test_a_crash_marks_the_run_failed_and_resume_restores_the_saved_state(algo, tmp_path):
     algorithm = get_algorithm(algo)
-    config = algorithm.preset("cpu", **TINY, **EXTRA.get(algo, {}))
+    config = algorithm.preset("smoke")
     cfg = BaselineRunConfig(
         algo, EnvConfig("classic"), config, frames=FRAMES, seed=1, checkpoint_every=2
     )
@@ -131,10 +128,9 @@ class _Jsonl:
 @pytest.mark.parametrize("algo", BASELINES)
 def test_sigkill_then_resume(algo, tmp_path):
     out = tmp_path / algo
-    flags = f"--frames {FRAMES} --num-envs 8 --hidden 16 --set num_steps=16"
-    flags += f" --set num_minibatches=2 --checkpoint-every 2 --log-every 1 --out {out}"
+    flags = f"--frames {FRAMES} --preset smoke"
+    flags += f" --checkpoint-every 2 --log-every 1 --out {out}"
     flags += " --eval-every 0"  # curves and their resume: tests/cli/test_curves.py
-    flags += "".join(f" --set {k}={v}" for k, v in EXTRA.get(algo, {}).items())
     args = [sys.executable, "-m", "scalar.cli.main", "baseline", algo, *flags.split()]
     proc = subprocess.Popen(
         args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy()

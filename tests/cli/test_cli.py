@@ -19,11 +19,9 @@ def tiny_run(tmp_path_factory):
         "--env",
         "classic",
         "--frames",
-        "1024",
-        "--num-envs",
-        "8",
-        "--hidden",
-        "32",
+        "256",
+        "--preset",
+        "smoke",
         "--checkpoint-every",
         "1",
         "--log-every",
@@ -40,12 +38,12 @@ def tiny_run(tmp_path_factory):
 
 def test_baseline_writes_a_complete_run(tiny_run):
     status = json.loads((tiny_run / "status.json").read_text())
-    assert status["state"] == "finished" and status["frames"] == 1024
+    assert status["state"] == "finished" and status["frames"] == 256
     assert status["compilations"] == 1  # retrace guard: the update compiled once
     config = json.loads((tiny_run / "config.json").read_text())
     assert config["config"]["num_envs"] == 8 and config["derived"]["num_updates"] == 2
     records = [json.loads(x) for x in (tiny_run / "metrics.jsonl").read_text().splitlines()]
-    assert [r["frames"] for r in records] == [512, 1024]
+    assert [r["frames"] for r in records] == [128, 256]
     assert all(r["sps"] > 0 and "loss" in r for r in records)
     assert sorted(p.name for p in (tiny_run / "checkpoints").iterdir()) == ["00000001", "00000002"]
     assert any((tiny_run / "tb").iterdir())
@@ -91,7 +89,7 @@ def test_every_checkpoint_of_a_network_evaluates_with_one_program(tiny_run):
 
 def test_recipes_are_recorded_and_honoured_by_baseline_and_eval(tmp_path):
     out = tmp_path / "changed"
-    args = ["baseline", "ppo-fc", "--frames", "512", "--num-envs", "8", "--hidden", "16"]
+    args = ["baseline", "ppo-fc", "--frames", "256", "--preset", "smoke"]
     args += ["--eval-every", "0"]
     result = runner.invoke(app, [*args, "--recipes", "table_3_wood", "--out", str(out)])
     assert result.exit_code == 0, result.output
@@ -110,7 +108,7 @@ def test_recipes_are_recorded_and_honoured_by_baseline_and_eval(tmp_path):
 
 
 def test_eval_random_policy_prints_json():
-    result = runner.invoke(app, ["eval", "--random", "--episodes", "3", "--max-steps", "20"])
+    result = runner.invoke(app, ["eval", "--random", "--episodes", "4", "--max-steps", "20"])
     assert result.exit_code == 0, result.output
     assert '"policy": "random"' in result.output
 

@@ -14,7 +14,7 @@ from scalar.cli.main import app
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.curves import Curves, default_eval_every
 from scalar.experiments.rundir import RunDir
-from scalar.rl.config import PPOConfig
+from scalar.rl.config import PPO_SMOKE
 
 runner = CliRunner()
 TRUE_KB = str(Path(__file__).parents[1] / "data" / "kb" / "classic_true_recipes.json")
@@ -26,20 +26,20 @@ def _evals(run: Path) -> list[dict]:
 
 def test_a_baseline_writes_a_point_every_n_frames(tmp_path):
     run = tmp_path / "ppo"
-    args = ["baseline", "ppo-fc", "--frames", "2048", "--num-envs", "8", "--hidden", "16"]
-    args += ["--eval-every", "1024", "--eval-episodes", "6", "--out", str(run)]
+    args = ["baseline", "ppo-fc", "--frames", "1024", "--preset", "smoke"]
+    args += ["--eval-every", "512", "--eval-episodes", "4", "--out", str(run)]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     points = _evals(run)
-    assert [p["frames"] for p in points] == [1024, 2048]
+    assert [p["frames"] for p in points] == [512, 1024]
     for p in points:
-        assert p["episodes"] == 6 and 0 < p["eval_share"] < 1 and p["eval_s"] > 0
+        assert p["episodes"] == 4 and 0 < p["eval_share"] < 1 and p["eval_s"] > 0
         assert set(p["achievements"]["collect_wood"]) == {"rate", "se"}
         assert p["headline"] >= 0  # Crafter's score
     assert points[1]["elapsed_s"] > points[0]["elapsed_s"]
     status = json.loads((run / "status.json").read_text())
-    assert status["eval_points"] == 2 and status["last_eval"]["frames"] == 2048
-    assert json.loads((run / "config.json").read_text())["eval_every"] == 1024
+    assert status["eval_points"] == 2 and status["last_eval"]["frames"] == 1024
+    assert json.loads((run / "config.json").read_text())["eval_every"] == 512
 
 
 def test_resume_keeps_the_points_before_its_checkpoint(tmp_path):
@@ -57,17 +57,16 @@ def test_resume_keeps_the_points_before_its_checkpoint(tmp_path):
 
 
 def test_scalar_curves_follow_the_goal_plan_with_its_step_rates(tmp_path):
-    ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
     cfg = TrainRunConfig(
         EnvConfig("classic"),
-        ppo,
-        ScalarConfig(max_skills=24, max_plan=4),
+        PPO_SMOKE,
+        ScalarConfig(),  # what ``scalar train --preset smoke`` runs: one compiled program
         goal="place_table",
         kb_path=TRUE_KB,
         frames_per_skill=8 * 16 * 4,
         analysis=AnalysisConfig(enabled=False),
         eval_every=8 * 16 * 2,
-        eval_episodes=6,
+        eval_episodes=4,
     )
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
     train_scalar(cfg, run)

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from scalar.cli.main import app
 
 TRUE_KB = str(Path(__file__).parents[1] / "data" / "kb" / "classic_true_recipes.json")
-TINY = ["--num-envs", "8", "--hidden", "16", "--set", "lr=1e38", "--eval-every", "0"]
+TINY = ["--preset", "smoke", "--set", "lr=1e38", "--eval-every", "0"]
 runner = CliRunner()
 
 
@@ -31,7 +31,7 @@ def _strict(path: Path) -> list[dict]:
             "baseline",
             "ppo-fc",
             "--frames",
-            "8192",
+            "2048",
             "--checkpoint-every",
             "1",
             "--log-every",
@@ -57,7 +57,7 @@ def _strict(path: Path) -> list[dict]:
             TRUE_KB,
             "--no-analysis",
             "--frames-per-skill",
-            "8192",
+            "2048",
             *TINY,
         ],
     ],

@@ -18,7 +18,7 @@ from scalar.cli.main import app
 from scalar.experiments.seeds import aggregate, iqm_with_ci, read_seeds
 
 runner = CliRunner()
-TINY = ["--frames", "512", "--num-envs", "8", "--hidden", "16", "--eval-every", "0"]
+TINY = ["--frames", "256", "--preset", "smoke", "--eval-every", "0"]
 
 
 def _result(rates: dict[str, float]) -> dict:
@@ -86,8 +86,8 @@ def test_an_unfinished_seed_is_named_and_nothing_is_evaluated(tmp_path):
 
 def test_seeds_in_one_program_resume_together_after_sigkill(tmp_path):
     out = tmp_path / "together"
-    args = ["baseline", "ppo-fc", "--frames", str(8 * 64 * 6), "--num-envs", "8"]
-    args += ["--hidden", "16", "--eval-every", "0", "--checkpoint-every", "1", "--log-every", "1"]
+    args = ["baseline", "ppo-fc", "--frames", str(8 * 16 * 6), "--preset", "smoke"]
+    args += ["--eval-every", "0", "--checkpoint-every", "1", "--log-every", "1"]
     args += ["--seeds", "2", "--vmap-seeds", "--out", str(out)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "scalar.cli.main", *args],
@@ -111,7 +111,7 @@ def test_seeds_in_one_program_resume_together_after_sigkill(tmp_path):
     for k in (0, 1):
         run = out / f"seed-{k}"
         status = json.loads((run / "status.json").read_text())
-        assert status["state"] == "finished" and status["frames"] == 8 * 64 * 6
+        assert status["state"] == "finished" and status["frames"] == 8 * 16 * 6
         records = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
         assert [r["update"] for r in records] == [1, 2, 3, 4, 5, 6]  # no update twice
     result = runner.invoke(app, ["baseline", "ppo-fc", *TINY, "--vmap-seeds"])

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from scalar.cli.main import app
 
 TRUE_KB = str(Path(__file__).parents[1] / "data" / "kb" / "classic_true_recipes.json")
-TINY = ["--num-envs", "8", "--hidden", "16", "--kb", TRUE_KB]
+TINY = ["--preset", "smoke", "--kb", TRUE_KB]
 runner = CliRunner()
 
 
@@ -34,12 +34,7 @@ def _records(run: Path) -> list[dict]:
     return json.loads(file.read_text())["records"] if file.is_file() else []
 
 
-TINY_TRXL = [
-    "--backbone",
-    "trxl",
-    *("--set", "embed=16", "--set", "num_heads=2", "--set", "memory_len=16"),
-    *("--set", "window_grad=16", "--set", "num_minibatches=2"),
-]
+TINY_TRXL = ["--backbone", "trxl"]  # the smoke preset's transformer
 
 
 @pytest.mark.parametrize("backbone", [[], TINY_TRXL], ids=["fc", "trxl"])
@@ -51,8 +46,6 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
         "make_wood_pickaxe",
         "--frames-per-skill",
         "2048",  # 16 updates of 8 envs x 16 steps: a kill lands inside the second skill
-        "--set",
-        "num_steps=16",
         "--no-analysis",
         "--graduate-at",
         "1.0",

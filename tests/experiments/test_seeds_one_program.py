@@ -16,9 +16,8 @@ def _config(algo: str, seed: int) -> BaselineRunConfig:
     from scalar.algos import get_algorithm
 
     algorithm = get_algorithm(algo)
-    extra = {"num_steps": 16, "num_minibatches": 2} if algo == "ppo-fc" else {}
-    config = algorithm.preset("cpu", num_envs=8, hidden=16, **extra)
-    frames = 8 * (16 if algo == "ppo-fc" else config.num_steps) * 3
+    config = algorithm.preset("smoke")
+    frames = config.num_envs * config.num_steps * 3
     return BaselineRunConfig(algo, EnvConfig(), config, frames, seed, checkpoint_every=2)
 
 

@@ -12,7 +12,7 @@ from scalar.algos.scalar.run_analyst import LLMSettings
 from scalar.algos.scalar.spec_history import load_versions
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir
-from scalar.rl.config import PPOConfig
+from scalar.rl.config import PPO_SMOKE
 
 
 def analyst_model(body) -> str:
@@ -26,13 +26,12 @@ def analyst_model(body) -> str:
 
 
 def config(llm: LLMSettings) -> TrainRunConfig:
-    ppo = PPOConfig(num_envs=8, num_steps=16, num_minibatches=2, hidden=16, update_epochs=1)
     # never graduates, always gets failure analysis: one review per skill attempt
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     return TrainRunConfig(
         EnvConfig("classic"),
-        ppo,
-        ScalarConfig(max_skills=24, max_plan=4),
+        PPO_SMOKE,
+        ScalarConfig(),
         goal="place_table",
         frames_per_skill=8 * 16 * 2,
         graduate_at=1.0,

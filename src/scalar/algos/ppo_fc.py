@@ -10,7 +10,7 @@ import jax.numpy as jnp
 from scalar.envs.craftax import CraftaxEnv
 from scalar.envs.vec import VecEnv
 from scalar.rl.algorithm import Algorithm, Policy, stateless
-from scalar.rl.config import PPO_CPU, PPO_PAPER, PPOConfig
+from scalar.rl.config import PPO_CPU, PPO_PAPER, PPO_SMOKE, PPOConfig
 from scalar.rl.encoder import layout_name_for
 from scalar.rl.networks import ActorCritic, ActorCriticConfig
 from scalar.rl.ppo import ppo_loss
@@ -119,7 +119,7 @@ def actor_critic_policy(network_config: ActorCriticConfig, params) -> Policy:
 ALGORITHM = Algorithm(
     name="ppo-fc",
     config_type=PPOConfig,
-    presets={"paper": PPO_PAPER, "cpu": PPO_CPU},
+    presets={"paper": PPO_PAPER, "cpu": PPO_CPU, "smoke": PPO_SMOKE},
     make_learner=PPOFCLearner,
     network_type=ActorCriticConfig,
     make_policy=actor_critic_policy,

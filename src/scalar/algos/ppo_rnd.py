@@ -22,7 +22,7 @@ from flax import struct
 
 from scalar.algos.ppo_fc import PPOFCLearner, actor_critic_policy
 from scalar.rl.algorithm import Algorithm
-from scalar.rl.config import PPO_CPU, PPO_PAPER, PPOConfig
+from scalar.rl.config import PPO_CPU, PPO_PAPER, PPO_SMOKE, PPOConfig
 from scalar.rl.networks import MLP, ActorCriticConfig
 from scalar.rl.ppo import Batch, LossInfo, compute_gae, ppo_loss
 from scalar.rl.skeleton import Rollout, flatten_steps
@@ -240,7 +240,11 @@ class PPORNDLearner(PPOFCLearner):
 ALGORITHM = Algorithm(
     name="ppo-rnd",
     config_type=RNDConfig,
-    presets={"paper": RNDConfig(**PPO_PAPER.to_dict()), "cpu": RNDConfig(**PPO_CPU.to_dict())},
+    presets={
+        "paper": RNDConfig(**PPO_PAPER.to_dict()),
+        "cpu": RNDConfig(**PPO_CPU.to_dict()),
+        "smoke": RNDConfig(**PPO_SMOKE.to_dict()),
+    },
     make_learner=PPORNDLearner,
     network_type=ActorCriticConfig,
     make_policy=actor_critic_policy,

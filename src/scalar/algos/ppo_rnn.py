@@ -16,7 +16,7 @@ from flax import struct
 
 from scalar.algos.ppo_fc import episode_of, make_vec
 from scalar.rl.algorithm import Algorithm, Policy
-from scalar.rl.config import PPO_CPU, PPO_PAPER, PPOConfig
+from scalar.rl.config import PPO_CPU, PPO_PAPER, PPO_SMOKE, PPOConfig
 from scalar.rl.encoder import ObsDense, ObsLayout, layout_name_for, layout_named
 from scalar.rl.networks import ORTHOGONAL, SQRT2, dense
 from scalar.rl.ppo import Batch, ppo_loss
@@ -199,7 +199,7 @@ def recurrent_policy(network_config: RecurrentConfig, params) -> Policy:
 ALGORITHM = Algorithm(
     name="ppo-rnn",
     config_type=PPOConfig,
-    presets={"paper": PPO_PAPER, "cpu": PPO_CPU},
+    presets={"paper": PPO_PAPER, "cpu": PPO_CPU, "smoke": PPO_SMOKE},
     make_learner=PPORNNLearner,
     network_type=RecurrentConfig,
     make_policy=recurrent_policy,

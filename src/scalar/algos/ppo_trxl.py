@@ -10,7 +10,7 @@ same window, within its own episode, as when it acted.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import flax.linen as nn
 import jax
@@ -265,11 +265,24 @@ TRXL_CPU = TRXLConfig(
     window_grad=32,
 )
 """Sized for a 2-core laptop CPU: fewer envs, a narrower backbone and a shorter memory."""
+TRXL_SMOKE = replace(
+    TRXL_CPU,
+    num_envs=8,
+    num_steps=16,
+    update_epochs=1,
+    num_minibatches=2,
+    hidden=16,
+    embed=16,
+    num_heads=2,
+    memory_len=8,
+    window_grad=8,
+)
+"""The whole pipeline in a minute or two (``--preset smoke``); the tests' size."""
 
 ALGORITHM = Algorithm(
     name="ppo-trxl",
     config_type=TRXLConfig,
-    presets={"paper": TRXL_PAPER, "cpu": TRXL_CPU},
+    presets={"paper": TRXL_PAPER, "cpu": TRXL_CPU, "smoke": TRXL_SMOKE},
     make_learner=PPOTRXLLearner,
     network_type=TRXLNetworkConfig,
     make_policy=trxl_policy,

@@ -11,7 +11,7 @@ pass; at lambda > 0 the Q(lambda) targets are fixed from the rollout's Q-values.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import flax.linen as nn
 import jax
@@ -184,11 +184,15 @@ def greedy_policy(network_config: QNetworkConfig, variables) -> Policy:
 
 PQN_CPU = QConfig(num_envs=256, hidden=256, lr=1e-4)
 """Sized for a 2-core laptop CPU: narrower layers and fewer envs, same algorithm."""
+PQN_SMOKE = replace(
+    PQN_CPU, num_envs=8, num_steps=16, update_epochs=1, num_minibatches=2, hidden=16
+)
+"""The whole pipeline in a minute or two (``--preset smoke``); the tests' size."""
 
 ALGORITHM = Algorithm(
     name="pqn",
     config_type=QConfig,
-    presets={"paper": QPAPER_FC, "cpu": PQN_CPU},
+    presets={"paper": QPAPER_FC, "cpu": PQN_CPU, "smoke": PQN_SMOKE},
     make_learner=PQNLearner,
     network_type=QNetworkConfig,
     make_policy=greedy_policy,

@@ -188,11 +188,15 @@ def recurrent_greedy_policy(network_config: QNetworkConfig, variables) -> Policy
 
 PQN_RNN_CPU = replace(QPAPER_RNN, num_envs=256, num_steps=64, hidden=256)
 """Sized for a 2-core laptop CPU: fewer envs, shorter sequences, narrower layers."""
+PQN_RNN_SMOKE = replace(
+    PQN_RNN_CPU, num_envs=8, num_steps=16, update_epochs=1, num_minibatches=2, hidden=16
+)
+"""The whole pipeline in a minute or two (``--preset smoke``); the tests' size."""
 
 ALGORITHM = Algorithm(
     name="pqn-rnn",
     config_type=QConfig,
-    presets={"paper": QPAPER_RNN, "cpu": PQN_RNN_CPU},
+    presets={"paper": QPAPER_RNN, "cpu": PQN_RNN_CPU, "smoke": PQN_RNN_SMOKE},
     make_learner=PQNRNNLearner,
     network_type=QNetworkConfig,
     make_policy=recurrent_greedy_policy,

@@ -231,7 +231,9 @@ def train_cmd(
     env: str = typer.Option("classic", help="classic or craftax."),
     goal: str = typer.Option(..., help="Goal: an achievement (collect_diamond) or a skill name."),
     kb: Path | None = typer.Option(None, help="Knowledge base JSON (default: the bundled one)."),
-    preset: str = typer.Option("cpu", help="cpu or paper."),
+    preset: str = typer.Option(
+        "cpu", help="cpu, paper, or smoke (a minute or two; learns little)."
+    ),
     frames_per_skill: int = typer.Option(2_000_000, help="Frame budget per skill (paper: 1e8)."),
     reset_prob: float = typer.Option(0.9, help="Frontier Checkpointing restore probability."),
     graduate_at: float = typer.Option(0.3, help="Success rate at which a skill graduates."),

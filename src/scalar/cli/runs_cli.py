@@ -113,7 +113,9 @@ def baseline_cmd(
     algo: str = typer.Argument(..., help="Registered baseline (see above)."),
     env: str = typer.Option("classic", help="classic (Craftax-Classic) or craftax."),
     frames: int = typer.Option(2_000_000, help="Environment frames to train for."),
-    preset: str = typer.Option("cpu", help="Hyperparameter preset: cpu or paper."),
+    preset: str = typer.Option(
+        "cpu", help="Hyperparameter preset: cpu, paper, or smoke (a minute or two; learns little)."
+    ),
     num_envs: int | None = typer.Option(None, help="Override the preset's env count."),
     hidden: int | None = typer.Option(None, help="Override the preset's layer width."),
     settings: list[str] = typer.Option(

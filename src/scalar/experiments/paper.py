@@ -9,8 +9,8 @@ and collects ``results.json``; :mod:`scalar.experiments.tables` and
 
 Scales:
 
-- ``smoke``: a few updates of tiny networks; the whole experiment runs in minutes on a
-  2-core CPU (the test suite runs every experiment at this scale);
+- ``smoke``: the ``smoke`` preset (tiny networks), a few updates; the whole experiment
+  runs in minutes on a 2-core CPU (the test suite runs every experiment at this scale);
 - ``cpu``: the ``cpu`` preset, 1M frames per skill: an experiment in a laptop hour or
   a few (``main`` is the longest);
 - ``paper``: the paper's budgets: ``paper`` preset, 1e8 frames per skill within 1e9,
@@ -36,17 +36,12 @@ class Scale:
     seeds: int
     eval_every: int | None
     """0: no curves; None: the commands' defaults."""
-    trxl_sizes: tuple[str, ...] = ()
-    """Extra flags for the Transformer-XL (PPO-TRXL, SCALAR-TRXL)."""
 
-
-TINY = ("--num-envs", "8", "--hidden", "16", "--set", "num_steps=16")
-TINY += ("--set", "num_minibatches=2", "--set", "update_epochs=1")
 
 SCALES: dict[str, Scale] = {
     "smoke": Scale(
         "smoke",
-        ("--preset", "cpu", *TINY),
+        ("--preset", "smoke"),
         frames_per_skill=256,
         total_frames=None,
         baseline_frames=512,
@@ -54,8 +49,6 @@ SCALES: dict[str, Scale] = {
         eval_max_steps=64,
         seeds=1,
         eval_every=0,
-        trxl_sizes=("--set", "embed=16", "--set", "num_heads=2", "--set", "memory_len=8")
-        + ("--set", "window_grad=8"),
     ),
     "cpu": Scale(
         "cpu",
@@ -134,8 +127,6 @@ def _train(setting: Setting, goal: str, *extra: str) -> tuple[str, ...]:
         argv += ["--eval-every", str(s.eval_every)]
     if setting.kb:
         argv += ["--kb", setting.kb]
-    if "--backbone" in extra:
-        argv += list(s.trxl_sizes)
     return (*argv, *extra)
 
 
@@ -144,8 +135,6 @@ def _baseline(setting: Setting, algo: str, *extra: str) -> tuple[str, ...]:
     argv = ["baseline", algo, "--env", setting.env, *s.sizes]
     if s.eval_every is not None:
         argv += ["--eval-every", str(s.eval_every)]
-    if algo == "ppo-trxl":
-        argv += list(s.trxl_sizes)
     return (*argv, *extra)
 
 

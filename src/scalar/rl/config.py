@@ -54,6 +54,11 @@ PPO_PAPER = PPOConfig()
 """The paper's PPO values (Table 3, shared by PPO-FC, -RND, -RNN and SCALAR)."""
 PPO_CPU = PPOConfig(num_envs=256, num_steps=64, num_minibatches=4, hidden=256, lr=3e-4)
 """Sized for a 2-core laptop CPU: narrower towers and fewer envs, same algorithm."""
+PPO_SMOKE = PPOConfig(
+    num_envs=8, num_steps=16, update_epochs=1, num_minibatches=2, hidden=16, lr=3e-4
+)
+"""A run through the whole pipeline in a minute or two on any CPU (``--preset smoke``):
+it learns little. The tests use it, so their runs share compiled programs."""
 
 
 @dataclass(frozen=True)

@@ -18,23 +18,24 @@ def pickaxe_task(env, max_skills: int, max_plan: int):
     return table, plan
 
 
-TINY_PPO = {"num_envs": 8, "num_steps": 16, "num_minibatches": 2, "hidden": 16, "update_epochs": 1}
 FRAMES_PER_UPDATE = 8 * 16
+"""Frames of one update at the smoke preset (8 envs x 16 steps)."""
 
 
-def place_table_run(updates_per_skill: int, max_plan: int = 4, **fields):
-    """A tiny TrainRunConfig toward place_table on the true-recipe KB (Collect Wood(2) ->
-    Place Table), analysis off unless ``fields`` say otherwise."""
+def place_table_run(updates_per_skill: int, max_plan: int = 16, **fields):
+    """A TrainRunConfig of ``scalar train --preset smoke`` toward place_table on the
+    true-recipe KB (Collect Wood(2) -> Place Table), analysis off unless ``fields`` say
+    otherwise. At the CLI's sizes, its programs are shared with the CLI tests'."""
     from scalar.algos.scalar.curriculum import TrainRunConfig
     from scalar.algos.scalar.learner import ScalarConfig
     from scalar.algos.scalar.review import AnalysisConfig
     from scalar.envs.craftax import EnvConfig
-    from scalar.rl.config import PPOConfig
+    from scalar.rl.config import PPO_SMOKE
 
     return TrainRunConfig(
         EnvConfig("classic"),
-        fields.pop("ppo", None) or PPOConfig(**TINY_PPO),
-        ScalarConfig(max_skills=24, max_plan=max_plan),
+        fields.pop("ppo", None) or PPO_SMOKE,
+        ScalarConfig(max_plan=max_plan),
         goal=fields.pop("goal", "place_table"),
         kb_path=str(TRUE_KB),
         frames_per_skill=FRAMES_PER_UPDATE * updates_per_skill,

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import pytest
 from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
 
-from scalar.algos.ppo_trxl import TRXLConfig
+from scalar.algos.ppo_trxl import TRXL_SMOKE
 from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
 from scalar.algos.scalar.library import load_library
@@ -17,7 +17,7 @@ from scalar.algos.scalar.review import AnalysisConfig
 from scalar.analysis.revision import Revision
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir
-from scalar.rl.config import PPOConfig
+from scalar.rl.config import PPO_SMOKE
 from scalar.skills.expressions import CountExpr
 from scalar.skills.schema import SURVIVAL_SHAPING, reward_of
 
@@ -62,11 +62,9 @@ class RefineOnce:
         return None
 
 
-TINY = {"num_envs": 8, "num_steps": 16, "num_minibatches": 2, "hidden": 16, "update_epochs": 1}
-TRXL = {"embed": 16, "num_heads": 2, "memory_len": 8, "window_grad": 8}
-NETWORKS = {
-    "fc": (PPOConfig(**TINY), {}),
-    "trxl": (TRXLConfig(**TINY, **TRXL), {"depth": 2, "shared_layers": 0, "backbone": "trxl"}),
+NETWORKS = {  # what ``scalar train --preset smoke [--backbone trxl]`` runs
+    "fc": (PPO_SMOKE, {}),
+    "trxl": (TRXL_SMOKE, {"depth": 2, "shared_layers": 0, "backbone": "trxl"}),
 }
 
 
@@ -78,7 +76,7 @@ def test_refined_skill_restarts_and_its_versions_are_kept(tmp_path, network):
     cfg = TrainRunConfig(
         EnvConfig("classic"),
         ppo,
-        ScalarConfig(max_skills=24, max_plan=4, **scalar),
+        ScalarConfig(**scalar),
         goal="place_table",
         kb_path=TRUE_KB,
         frames_per_skill=8 * 16 * 3,
@@ -172,7 +170,7 @@ def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_pat
     kinds = [k for name, k in analyst.kinds if name == "Collect Wood"]
     assert kinds.count("failure") >= 1  # reviewed at the end of its first budget
     assert run.status["frames"] == 3 * 2 * 8 * 16  # two budgets of wood, one of the goal
-    result = evaluate_scalar(library, cfg.env, cfg.goal, 4, episodes=2, max_steps=10)
+    result = evaluate_scalar(library, cfg.env, cfg.goal, cfg.scalar.max_plan, episodes=4)
     assert set(result["ungraduated"]) == {"Collect Wood", "Place Table"}
 
 

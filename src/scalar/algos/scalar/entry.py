@@ -8,11 +8,11 @@ evaluation through the registry's ``skills`` kind.
 from __future__ import annotations
 
 from scalar.rl.algorithm import Algorithm
-from scalar.rl.config import PPO_CPU, PPO_PAPER, PPOConfig
+from scalar.rl.config import PPO_CPU, PPO_PAPER, PPO_SMOKE, PPOConfig
 
 ALGORITHM = Algorithm(
     name="scalar",
     config_type=PPOConfig,
-    presets={"paper": PPO_PAPER, "cpu": PPO_CPU},
+    presets={"paper": PPO_PAPER, "cpu": PPO_CPU, "smoke": PPO_SMOKE},
     checkpoint="library",
 )
