@@ -83,7 +83,8 @@ def test_every_checkpoint_of_a_network_evaluates_with_one_program(tiny_run):
         evaluator = Evaluator(env_cfg, policy_of, "ppo-fc", episodes=4, max_steps=8, chunk=8)
         key = jax.random.PRNGKey(0)
         carry = jax.eval_shape(evaluator._start, params, key)
-        programs.add(hash(evaluator._run.lower(params, carry, key).as_text()))
+        step, cap = jax.numpy.int32(0), jax.numpy.int32(8)
+        programs.add(hash(evaluator._run.lower(params, carry, key, step, cap).as_text()))
     assert len(programs) == 1
 
 
@@ -111,6 +112,19 @@ def test_eval_random_policy_prints_json():
     result = runner.invoke(app, ["eval", "--random", "--episodes", "4", "--max-steps", "20"])
     assert result.exit_code == 0, result.output
     assert '"policy": "random"' in result.output
+
+
+def test_a_step_cap_holds_exactly_whatever_the_chunk():
+    """No episode acts past --max-steps, even inside a chunk of steps that runs past it,
+    and step t's randomness is its own: the result does not depend on the chunk."""
+    from scalar.envs.craftax import CraftaxEnv, EnvConfig
+    from scalar.experiments.evaluate import evaluate, random_policy
+
+    env = EnvConfig("classic")
+    policy = random_policy(CraftaxEnv(env).num_actions)
+    runs = [evaluate(env, policy, "random", 4, seed=3, max_steps=37, chunk=c) for c in (200, 10)]
+    assert runs[0].to_dict() == runs[1].to_dict()
+    assert runs[0].length_mean == 37 and runs[0].truncated == 4
 
 
 @pytest.mark.parametrize(

@@ -59,13 +59,16 @@ def random_policy(num_actions: int) -> Policy:
 
 
 def run_chunks(run, carry, key, cap: int, chunk: int, alive_of, progress=None):
-    """Call the jitted ``run(carry, key)`` (``chunk`` steps each) until no episode is
-    alive or ``cap`` steps have run; returns (carry, steps run)."""
+    """Call the jitted ``run(carry, key, first_step, cap)`` (``chunk`` steps each) until
+    no episode is alive or ``cap`` steps have run; returns (carry, steps run).
+
+    Step ``t`` draws its randomness from ``fold_in(key, t)`` and no episode acts past
+    ``cap`` steps (both data of the program), so the result is the same for any
+    ``chunk``: chunking only sets how often the host looks."""
     episodes = int(alive_of(carry).shape[0])
     steps = 0
     while steps < cap:
-        key, chunk_key = jax.random.split(key)
-        carry = run(carry, chunk_key)
+        carry = run(carry, key, jnp.int32(steps), jnp.int32(cap))
         steps += chunk
         alive = int(np.asarray(alive_of(carry)).sum())
         if progress:
@@ -100,23 +103,23 @@ class Evaluator:
         self.cap = max_steps or env.max_timesteps
         self._policy_of = policy_of
 
-        def one(policy, carry, key):
+        def one(policy, cap, carry, key):
             (obs, states, alive, length, ret, ach), memory = carry
             act_key, step_key = jax.random.split(key)
             actions, memory = policy.act(act_key, obs, memory)
             keys = jax.random.split(step_key, obs.shape[0])
             base, nstates, reward, done = jax.vmap(env.step)(keys, states, actions)
             seen = jax.vmap(env.observe)(base, nstates)
-            live = alive[:, None]
-            ach = jnp.where(live, jax.vmap(env.achievements)(nstates), ach)
-            length = length + alive
-            ret = ret + alive * reward
-            return ((seen.obs, nstates, alive & ~done, length, ret, ach), memory), None
+            acting = alive & (length < cap)  # an episode past the step cap is frozen
+            ach = jnp.where(acting[:, None], jax.vmap(env.achievements)(nstates), ach)
+            length = length + acting
+            ret = ret + acting * reward
+            return ((seen.obs, nstates, alive & ~(acting & done), length, ret, ach), memory), None
 
-        def run(params, carry, key):
+        def run(params, carry, key, first, cap):
             policy = policy_of(params)
-            step = lambda c, k: one(policy, c, k)  # noqa: E731
-            return jax.lax.scan(step, carry, jax.random.split(key, chunk))[0]
+            step = lambda c, t: one(policy, cap, c, jax.random.fold_in(key, t))  # noqa: E731
+            return jax.lax.scan(step, carry, first + jnp.arange(chunk))[0]
 
         def start(params, key):
             base, states = jax.vmap(env.reset)(jax.random.split(key, episodes))
@@ -138,12 +141,11 @@ class Evaluator:
         """Run ``episodes`` fresh episodes to their end; ``progress(done, total, steps)``."""
         key, reset_key = jax.random.split(jax.random.PRNGKey(seed))
         carry = self._start(params, reset_key)
-        run = lambda c, k: self._run(params, c, k)  # noqa: E731
+        run = lambda c, k, t, cap: self._run(params, c, k, t, cap)  # noqa: E731
         carry, steps = run_chunks(
             run, carry, key, self.cap, self.chunk, lambda c: c[0][2], progress
         )
         _, _, alive, length, ret, ach = jax.device_get(carry[0])
-        length = np.minimum(length, self.cap)
         counts, episodes, env_config = ach.sum(0), self.episodes, self.env_config
         return EvalResult(
             policy=self.policy_name,
@@ -154,7 +156,7 @@ class Evaluator:
             length_mean=float(length.mean()),
             length_se=float(length.std(ddof=1) / math.sqrt(episodes)) if episodes > 1 else 0.0,
             truncated=int(alive.sum()),
-            steps=int(steps),
+            steps=int(min(steps, self.cap)),
             achievements={
                 name.lower(): rate_with_se(float(c), episodes)
                 for name, c in zip(self.env.registry.achievements, counts)

@@ -46,7 +46,7 @@ class ScalarEvaluator:
         # one episode per env, so the worlds of resets are never played: make them cheap
         chain = ChainEnv(VecEnv(env, episodes, reset_ratio=episodes, reset_reserve=0), max_plan)
 
-        def one(params, table, plan, carry, key):
+        def one(params, table, plan, cap, carry, key):
             (state, memory), alive, max_ptr, success, length, ach = carry
             act_key, step_key = jax.random.split(key)
             skill = chain.active_skill(state, plan)
@@ -54,18 +54,22 @@ class ScalarEvaluator:
             actions = jax.random.categorical(act_key, logits)
             state_next, info = chain.step(step_key, state, actions, table, plan, jnp.float32(0.0))
             memory = net.advance(memory, out, info.done)
+            acting = alive & (length < cap)  # an episode past the step cap is frozen
             max_ptr = jnp.where(
-                alive, jnp.maximum(max_ptr, jnp.minimum(state.pointer, plan.length)), max_ptr
+                acting, jnp.maximum(max_ptr, jnp.minimum(state.pointer, plan.length)), max_ptr
             )
-            success = success | (alive & info.success)
-            length = length + alive
-            ach = jnp.where(alive[:, None] & info.done[:, None], info.achievements, ach)
-            alive = alive & ~info.done
+            success = success | (acting & info.success)
+            length = length + acting
+            # the episode's achievements so far (the step's, before any reset)
+            ach = jnp.where(acting[:, None], info.achievements, ach)
+            alive = alive & ~(acting & info.done)
             return ((state_next, memory), alive, max_ptr, success, length, ach), None
 
-        def run(params, table, plan, carry, key):
-            step = lambda c, k: one(params, table, plan, c, k)  # noqa: E731
-            return jax.lax.scan(step, carry, jax.random.split(key, chunk))[0]
+        def run(params, table, plan, carry, key, first, cap):
+            def step(c, t):
+                return one(params, table, plan, cap, c, jax.random.fold_in(key, t))
+
+            return jax.lax.scan(step, carry, first + jnp.arange(chunk))[0]
 
         def start(table, plan, key):
             state = chain.reset(key, table, plan)
@@ -80,7 +84,6 @@ class ScalarEvaluator:
             )
 
         self._run, self._start = jax.jit(run), jax.jit(start)
-        self._achievements = jax.jit(jax.vmap(env.achievements))
 
     def __call__(self, params, table, plan: PlanArrays, steps, seed: int = 0, progress=None):
         """The evaluation dict (goal and per-step success, achievements) of ``steps``,
@@ -88,11 +91,10 @@ class ScalarEvaluator:
         episodes, env_config, env = self.episodes, self.env_config, self.env
         key, reset_key = jax.random.split(jax.random.PRNGKey(seed))
         carry = self._start(table, plan, reset_key)
-        run = lambda c, k: self._run(params, table, plan, c, k)  # noqa: E731
+        run = lambda c, k, t, cap: self._run(params, table, plan, c, k, t, cap)  # noqa: E731
         carry, _ = run_chunks(run, carry, key, self.cap, self.chunk, lambda c: c[1], progress)
-        (state, _), alive, max_ptr, success, length, ach = jax.device_get(carry)
-        # still-running episodes are counted with what they achieved so far
-        ach = np.where(alive[:, None], jax.device_get(self._achievements(state.vec.env_state)), ach)
+        # a still-running episode counts what it achieved by its last step within the cap
+        _, alive, max_ptr, success, length, ach = jax.device_get(carry)
         reached = np.maximum(max_ptr, np.where(success, len(steps), 0))
         per_step = {}
         for j, s in enumerate(steps):
@@ -103,7 +105,6 @@ class ScalarEvaluator:
                 **rate_with_se(float((completed & got_there).sum()), n),
                 "episodes": n,
             }
-        length = np.minimum(length, self.cap)
         return {
             "policy": "scalar" if self.net.kind == "fc" else f"scalar-{self.net.kind}",
             "env": env_config.name,
