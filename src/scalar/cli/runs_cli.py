@@ -289,14 +289,14 @@ def eval_cmd(
 def _run_eval(env_cfg, policy_of, params, name, episodes, seed, max_steps, target) -> None:
     from scalar import jaxcache
     from scalar.cli.progress import EvalProgress, print_eval_table
-    from scalar.experiments.evaluate import evaluate_saved
+    from scalar.experiments.evaluate import Evaluator
     from scalar.experiments.rundir import write_json_atomic
 
     jaxcache.enable()
     with EvalProgress(episodes, console) as bar:
-        result = evaluate_saved(
-            env_cfg, policy_of, params, name, episodes, seed, max_steps, progress=bar.update
-        )
+        # the parameters are an argument: every checkpoint shares the compiled program
+        evaluator = Evaluator(env_cfg, policy_of, name, episodes, max_steps)
+        result = evaluator(params, seed, progress=bar.update)
     print_eval_table(result)
     if target:
         write_json_atomic(Path(target), result.to_dict())

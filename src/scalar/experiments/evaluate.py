@@ -179,23 +179,5 @@ def evaluate(
     The policy's carry (a recurrent state) starts from ``policy.init`` and follows each
     episode; every env plays exactly one episode, so it never needs a reset.
     """
-    return evaluate_saved(
-        env_config, lambda _: policy, (), policy_name, episodes, seed, max_steps, chunk, progress
-    )
-
-
-def evaluate_saved(
-    env_config: EnvConfig,
-    policy_of: Callable[[Any], Policy],
-    params: Any,
-    policy_name: str,
-    episodes: int = 256,
-    seed: int = 0,
-    max_steps: int | None = None,
-    chunk: int = 200,
-    progress: Callable[[int, int, int], None] | None = None,
-) -> EvalResult:
-    """:func:`evaluate` of ``policy_of(params)``, with the parameters an argument of the
-    compiled program: every checkpoint of one network shares one compilation."""
-    evaluator = Evaluator(env_config, policy_of, policy_name, episodes, max_steps, chunk)
-    return evaluator(params, seed, progress)
+    evaluator = Evaluator(env_config, lambda _: policy, policy_name, episodes, max_steps, chunk)
+    return evaluator((), seed, progress)
