@@ -13,8 +13,12 @@ from scalar.experiments.rundir import RunDir
 
 
 def _run(tmp_path, total: int | None):
-    # nothing graduates early and nothing retrains: every budget is spent once
-    cfg = place_table_run(4, total_frames=total, graduate_at=1.0, max_retrains=0)
+    # every budget is spent once: no rate counts before 10**9 attempts, so nothing
+    # stops early; each skill graduates at the end (0 is the mark), the goal at
+    # graduate_at although it trains toward a goal_success it cannot reach
+    cfg = place_table_run(
+        4, total_frames=total, graduate_at=0.0, goal_success=1.01, min_attempts=10**9
+    )
     run = RunDir.create(tmp_path / f"run-{total}", cfg.to_dict())
     library = train_scalar(cfg, run)
     status = json.loads((run.path / "status.json").read_text())
@@ -30,6 +34,7 @@ def test_the_goal_takes_what_the_total_leaves(tmp_path, total, frames, spent):
     assert [r.frames for r in library.records] == [f * PER_UPDATE for f in frames]
     assert status["frames"] == sum(frames) * PER_UPDATE and status["budget_spent"] is spent
     assert status["total_frames"] == total and status["compilations"] == 1
+    assert all(r.graduated and r.retrains == 0 for r in library.records)
     goal = [r for r in records if r["skill"] == "Place Table"]
     if goal:  # the live view's budget is the skill's, the lr anneals over it
         assert goal[0]["skill_budget"] == frames[1] * PER_UPDATE

@@ -54,7 +54,8 @@ class TrainRunConfig:
     reset_prob: float = 0.9
     graduate_at: float = 0.3
     goal_success: float = 0.99
-    """Goal skills train to this success rate (or until their budget is spent)."""
+    """Goal skills train to this success rate (or until their budget is spent); they
+    graduate, as every skill does, at ``graduate_at``."""
     min_attempts: int = 32
     """Episodes on the target needed before a success rate counts."""
     max_restarts: int = 3
@@ -357,7 +358,7 @@ def train_scalar(
                 frames=frames,
                 wall_time_s=time.perf_counter() - start,
                 success_rate=tracker.rate,
-                graduated=tracker.rate >= threshold,
+                graduated=tracker.rate >= cfg.graduate_at,
                 target_frame_fraction=target_frames / max(frames, 1),
                 restarts=restarts.get(target.skill, 0),
                 retrains=retrains.get(target.skill, 0),

@@ -37,6 +37,8 @@ class SkillRecord:
     wall_time_s: float
     success_rate: float
     graduated: bool
+    """Its training success reached ``graduate_at`` (the goal's too: it trains on
+    toward ``goal_success``, but a goal at 98% rests on no ungraduated skill)."""
     target_frame_fraction: float
     restarts: int = 0
     retrains: int = 0
