@@ -396,12 +396,13 @@ RESUME = {"baseline": _resume_baseline, "skills": _resume_scalar}
 
 def _register_commands() -> None:
     """``scalar plan`` and ``scalar kb`` live with the skills layer; ``baseline`` and
-    ``eval`` with the run commands; ``analyze``, ``history`` and ``bench`` with the
-    commands that study a run or the machine."""
-    from scalar.cli import experiment_cli, report_cli, runs_cli, skills_cli, study_cli
+    ``eval`` with the run commands; ``status`` alone; ``analyze``, ``history`` and
+    ``bench`` with the commands that study a run or the machine."""
+    from scalar.cli import experiment_cli, report_cli, runs_cli, skills_cli, status_cli, study_cli
 
     skills_cli.register(app)
     runs_cli.register(app)
+    status_cli.register(app)
     study_cli.register(app)
     experiment_cli.register(app)
     report_cli.register(app)
