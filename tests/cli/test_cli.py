@@ -145,6 +145,9 @@ def test_a_step_cap_holds_exactly_whatever_the_chunk():
         (["eval", "--random", "--recipes", "iron_sword_9"], "not a variant"),
         (["baseline", "ppo-fc", "--reset-reserve", "-1"], "--reset-reserve must be >= 0"),
         (["train", "--goal", "place_table", "--reset-reserve", "-2"], "--reset-reserve must"),
+        (["train", "--goal", "place_table", "--max-active", "0"], "--max-active must be in 1"),
+        (["train", "--goal", "place_table", "--max-active", "33"], "--max-active must be in 1"),
+        (["train", "--goal", "collect_stone", "--max-active", "2"], "already routes 3 distinct"),
     ],
 )
 def test_bad_input_is_one_clear_line_and_exit_2(args, message):
@@ -313,3 +316,24 @@ def test_history_prints_both_goal_plans_each_after_its_label(tmp_path, monkeypat
     assert result.exit_code == 0, result.output
     assert "goal plan with the starting KB: Collect Wood(3) -> Place Table(1)" in result.output
     assert "goal plan as trained (unchanged): Collect Wood(3) -> Place Table(1)" in result.output
+
+
+def test_max_active_is_recorded_and_bounds_the_runs_routing(tmp_path, monkeypatch):
+    """--max-active sets the routing bound a run compiles (default: the goal plan's
+    distinct skills + 2) and config.json records it, so a resume keeps it."""
+    import scalar.cli.main as main_mod
+    from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
+    from scalar.algos.scalar.tasks import routing_bound
+
+    seen = []
+    monkeypatch.setattr(main_mod, "_run_curriculum", lambda cfg, run: seen.append(cfg))
+    for flag, out in ((["--max-active", "7"], "wide"), ([], "default")):
+        args = ["train", "--goal", "collect_stone", "--preset", "smoke", "--out"]
+        result = runner.invoke(app, [*args, str(tmp_path / out), *flag])
+        assert result.exit_code == 0, result.output
+    wide, default = seen
+    recorded = json.loads((tmp_path / "wide" / "config.json").read_text())
+    assert recorded["scalar"]["max_active"] == 7
+    assert TrainRunConfig.from_dict(recorded).scalar.max_active == 7
+    bounds = [routing_bound(c.scalar, load_run_kb(c), c.goal, merge=True) for c in seen]
+    assert [b.max_active for b in bounds] == [7, 3 + 2]

@@ -51,6 +51,7 @@ def _scalar_config(
     total_frames=None,
     ephemeral_substitution=True,
     reset_reserve=4,
+    max_active=None,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -83,6 +84,8 @@ def _scalar_config(
         fail(f"--eval-every must be >= 0 (0: no curves), got {eval_every}")
     if max_skills < 1:
         fail(f"--max-skills must be >= 1, got {max_skills}")
+    if max_active is not None and not 1 <= max_active <= max_skills:
+        fail(f"--max-active must be in 1..--max-skills ({max_skills}), got {max_active}")
     if total_frames is not None and total_frames <= 0:
         fail(f"--total-frames must be > 0, got {total_frames}")
     if eval_episodes < 1:
@@ -104,9 +107,12 @@ def _scalar_config(
                 depth=2,
                 backbone="trxl",
                 memory_restores=memory_restores,
+                max_active=max_active,
             )
         else:
-            scalar = ScalarConfig(max_skills=max_skills, shared_layers=shared_layers)
+            scalar = ScalarConfig(
+                max_skills=max_skills, shared_layers=shared_layers, max_active=max_active
+            )
         derive(ppo, frames_per_skill)
         cfg = TrainRunConfig(
             EnvConfig(
@@ -141,7 +147,13 @@ def _scalar_config(
         from scalar.symbolic.registry import get_registry
 
         parse_goal(goal, knowledge, get_registry(env))
-        make_plan(knowledge, goal, merge_ephemeral=ephemeral_substitution)
+        steps = make_plan(knowledge, goal, merge_ephemeral=ephemeral_substitution).steps
+        distinct = len({s.skill for s in steps})
+        if max_active is not None and distinct > max_active:
+            fail(
+                f"--max-active {max_active}: the goal plan already routes {distinct} distinct "
+                "skills"
+            )
     except KBError as err:
         fail(f"--kb {kb}: {str(err).splitlines()[0]}")
     except (ValueError, PlanningError) as err:
@@ -293,6 +305,12 @@ def train_cmd(
         "(off: Place Table is a step of its own, the ablation).",
     ),
     reset_reserve: int = typer.Option(4, help=RESET_RESERVE_HELP),
+    max_active: int | None = typer.Option(
+        None,
+        help="Routing bound: the most distinct skills a plan may route (default: the goal "
+        "plan's + 2). Analysis that would grow the plan past it is refused; a larger bound "
+        "costs routing padding.",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -327,6 +345,7 @@ def train_cmd(
         total_frames,
         ephemeral_substitution,
         reset_reserve,
+        max_active,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

@@ -349,7 +349,7 @@ class TrajectoryAnalysis:
         if distinct > bound:
             return (
                 f"the plan would route {distinct} distinct skills, more than the run's routing "
-                f"bound {bound} (ScalarConfig.max_active)"
+                f"bound {bound} (--max-active)"
             )
         if len(kb.skills) > scalar.max_skills:
             return f"the KB would hold {len(kb.skills)} skills, more than K_max {scalar.max_skills}"
