@@ -5,7 +5,10 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 DEMO_GOAL ?= make_stone_pickaxe
-DEMO_FRAMES_PER_SKILL ?= 2000000
+# 1M frames per skill: the goal is at ~95% training success by then (at 2M it ends
+# near 98%, for twice the wall time); a curve point every 500k frames
+DEMO_FRAMES_PER_SKILL ?= 1000000
+DEMO_EVAL_EVERY ?= 500000
 DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 # pytest-xdist workers: compilations are single-threaded, so 2 workers keep 2 cores busy
 TEST_WORKERS ?= 2
@@ -20,7 +23,7 @@ $(BIN)/.installed: pyproject.toml
 	touch $@
 
 demo: $(BIN)/.installed
-	$(BIN)/scalar train --env classic --goal $(DEMO_GOAL) --preset cpu --frames-per-skill $(DEMO_FRAMES_PER_SKILL) --out $(DEMO_OUT)
+	$(BIN)/scalar train --env classic --goal $(DEMO_GOAL) --preset cpu --frames-per-skill $(DEMO_FRAMES_PER_SKILL) --eval-every $(DEMO_EVAL_EVERY) --out $(DEMO_OUT)
 	$(BIN)/scalar eval $(DEMO_OUT) --episodes 256
 	$(BIN)/scalar history $(DEMO_OUT)
 
