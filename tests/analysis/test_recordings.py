@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from scalar.analysis.recordings import action_names, extract
-from scalar.symbolic.registry import get_registry
+from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 REGISTRY = get_registry("classic")
 WOOD, HEALTH = REGISTRY.index("wood"), REGISTRY.index("intrinsic:health")
@@ -16,6 +16,9 @@ def trace(horizon=8, envs=2):
     z = np.zeros((horizon, envs, d), np.float32)
     for name in ("health", "food", "drink", "energy"):
         z[..., REGISTRY.index(f"intrinsic:{name}")] = 9
+    for f in REGISTRY.factors:  # nothing in sight, as a recording reports it
+        if f.kind == "closest":
+            z[..., f.index] = UNSEEN_DISTANCE
     return {
         "z": z,
         "z_next": z.copy(),
@@ -58,3 +61,15 @@ def test_limit_keeps_the_first_successes():
     t["finished"][0, :] = True
     out = extract(t, REGISTRY, [("Collect Wood", 1)], limit=2)
     assert [e.success for e in out[0]] == [True, True]
+
+
+def test_a_death_on_lava_is_lava_whatever_the_needs():
+    from scalar.analysis.recordings import _failure
+
+    dead = {"intrinsic:health": 0.0, "intrinsic:food": 5.0, "intrinsic:drink": 5.0}
+    on_lava = {"closest:LAVA": 0.0}
+    assert _failure(dead, on_lava) == ("death", "lava")
+    assert _failure(dead | {"intrinsic:drink": 0.0}, on_lava) == ("death", "lava")
+    assert _failure(dead | {"intrinsic:drink": 0.0}, {"closest:LAVA": 1.0}) == ("death", "drink")
+    assert _failure(dead, {}) == ("death", "health")
+    assert _failure(dead | {"intrinsic:health": 3.0}, on_lava) == ("timeout", None)

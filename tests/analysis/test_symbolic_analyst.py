@@ -197,6 +197,7 @@ def test_rules_keep_requirements_a_superset_and_refuse_unknown_keys():
     [
         ("death", "health", {}, "death (health)"),
         ("death", "food", {}, "death (food)"),
+        ("death", "lava", {}, "death (lava)"),
         ("unfinished", None, {"closest:IRON": UNSEEN_DISTANCE}, "never near IRON"),
         ("unfinished", None, {"closest:IRON": 4.0}, "timeout"),
     ],
@@ -221,6 +222,38 @@ def test_failure_by_damage_adds_a_sword_from_the_kb_gains():
     assert revision is not None and revision.details["cause"] == "death (health)"
     assert "wood_sword" in revision.spec.requirements
     assert spec.requirements.items() <= revision.spec.requirements.items()
+
+
+def damage_deaths(skill, start, cause="health"):
+    hit = Change(9, "NOOP", {"intrinsic:health": -9})
+    start = {"intrinsic:health": 9} | start
+    return [execution(skill, [hit], start, outcome="death", cause=cause)] * 4
+
+
+def test_a_sword_the_agents_already_held_is_not_proposed_again():
+    """Collect Diamond, whose plan makes a wood sword for Collect Iron: agents that die of
+    damage with it in hand get the next tier, not the sword they had (a diamond run
+    restarted its goal for a revision that changed nothing it did)."""
+    spec = KB.skill("Collect Diamond")
+    held = damage_deaths("Collect Diamond", {"wood_sword": 1, "iron_pickaxe": 1})
+    revision = SymbolicAnalyst(REGISTRY).review(
+        spec, KB, evidence("Collect Diamond", held, "failure")
+    )
+    assert revision is not None and revision.details["proposed"] == ["stone_sword"]
+    assert "wood_sword" not in revision.spec.requirements
+    # held by a minority of the failures: the weakest tier still comes first
+    few = held[:1] + damage_deaths("Collect Diamond", {"iron_pickaxe": 1})
+    revision = SymbolicAnalyst(REGISTRY).review(
+        spec, KB, evidence("Collect Diamond", few, "failure")
+    )
+    assert revision.details["proposed"] == ["wood_sword"]
+
+
+def test_lava_deaths_propose_nothing_and_keep_the_spec():
+    spec = KB.skill("Collect Diamond")
+    runs = damage_deaths("Collect Diamond", {"iron_pickaxe": 1}, cause="lava")
+    analyst = SymbolicAnalyst(REGISTRY)
+    assert analyst.review(spec, KB, evidence("Collect Diamond", runs, "failure")) is None
 
 
 def test_failure_never_near_the_block_adds_a_pickaxe():

@@ -9,9 +9,10 @@ used is what the skill needs: consumption is set to it and a consumable requirem
 to at least it, in the shape (per-n or fixed) of the old expression. Durable
 requirements stay unless a success proves them unneeded (:func:`apply_rules`).
 
-Failure evidence: the dominant cause (death and from which intrinsic, timeout,
-never coming near the block the skill gathers) and prerequisites drawn from the
-KB's gains that answer it (a sword against damage, a pickaxe to dig toward a block).
+Failure evidence: the dominant cause (death on lava, from an intrinsic or by damage,
+timeout, never coming near the block the skill gathers) and prerequisites drawn from
+the KB's gains that answer it (a sword against damage, the next tier when most of the
+dead already held one; a pickaxe to dig toward a block; nothing against lava).
 Deaths from hunger, thirst or tiredness get no prerequisite, as the paper's failure
 prompt (Appendix E) has it: the skills that restore a need are known by achievements
 that fire once per episode, so as a prerequisite one is met by a drink taken hours
@@ -115,7 +116,7 @@ class SymbolicAnalyst:
         if cause in SURVIVAL_CAUSES:
             details = {"cause": cause, "share": share}
             return survival_revision(spec, SURVIVAL_CAUSES[cause], self.name, header, details)
-        wanted = self.remedies(cause, spec, kb)
+        wanted = self.remedies(cause, spec, kb, fails)
         requirements = dict(spec.requirements)
         for key in wanted:
             requirements.setdefault(key, CountExpr.constant(1))
@@ -137,20 +138,26 @@ class SymbolicAnalyst:
                 return name
         return None
 
-    def remedies(self, cause: str, spec: SkillSpec, kb: KnowledgeBase) -> list[str]:
+    def remedies(
+        self, cause: str, spec: SkillSpec, kb: KnowledgeBase, fails: list[Execution] = ()
+    ) -> list[str]:
         """Prerequisites from the KB's gains that answer ``cause`` (the weakest tier first):
         a sword against death by damage, a pickaxe when the block was never near. A
-        timeout or a survival need gets none (see the module's note)."""
-        if cause == "timeout" or cause in SURVIVAL_CAUSES:
+        timeout, a survival need or lava gets none (see the module's note; no tool
+        protects from lava). A tool the agents already held when most of ``fails``
+        began is not what they lacked: the next tier is proposed instead (a plan that
+        makes a wood sword for an earlier step already hands it on)."""
+        if cause in ("timeout", "death (lava)") or cause in SURVIVAL_CAUSES:
             return []
         kind = "sword" if cause.startswith("death") else "pickaxe"
         have = set(spec.requirements) | set(spec.gain)
+        held = {key for key in _held_by_most(fails) if key.endswith(f"_{kind}")}
         tools = [
             key
             for key in _in_kb_order(kb)
             if key.endswith(f"_{kind}") and is_durable(self.registry, key)
         ]
-        return [key for key in tools if key not in have][:1]
+        return [key for key in tools if key not in have and key not in held][:1]
 
 
 SURVIVAL_CAUSES = {f"death ({need})": need for need in ("food", "drink", "energy")}
@@ -178,6 +185,14 @@ def survival_revision(
         "each point drained costs"
     )
     return Revision(revised, analyst, (header, SURVIVAL_NOTE, change), details)
+
+
+def _held_by_most(fails) -> set[str]:
+    """Factors at >= 1 at the start of at least half of ``fails``."""
+    counts: Counter = Counter()
+    for e in fails:
+        counts.update(k for k, v in e.z_start.items() if v >= 1)
+    return {k for k, c in counts.items() if 2 * c >= len(fails)} if fails else set()
 
 
 def death_need(fails: list[Execution], block: str | None) -> str | None:
@@ -209,6 +224,8 @@ def failure_summary(fails: list[Execution], block: str | None, kb: KnowledgeBase
     cause, share = dominant_cause(fails, block)
     text = f"Dominant failure: {cause} in {share:.0%} of {len(fails)} failed executions."
     need = SURVIVAL_CAUSES.get(cause)
+    if cause == "death (lava)":
+        text += " Lava ends an episode at once and no item protects from it."
     if need is not None:
         found = restorers(kb, need, skill)
         names = ", ".join(f"{name} ({key})" for name, key in found) or "none in the KB"
