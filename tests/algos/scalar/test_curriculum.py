@@ -198,6 +198,23 @@ class ShapeGoalOnce:
         return Revision(spec.model_copy(update={"reward": shaped}), self.name, ("scripted",))
 
 
+def test_a_goal_whose_rate_reached_the_threshold_is_not_failing_at_a_dip():
+    """The goal's mid-budget review reads the best windowed rate of the segment: a diamond
+    run's goal rose to 4.5% and was restarted at a 0.5% window (the threshold is 2%)."""
+    from scalar.algos.scalar.curriculum import SkillProgress
+
+    tracker = SkillProgress(window=2, min_attempts=100)
+    for successes, attempts in ((9, 90), (0, 90), (0, 100), (0, 100)):
+        tracker.add(
+            {"target_successes": successes, "target_attempts": attempts, "frames": 1, "episodes": 1}
+        )
+    assert tracker.rate == 0.0 and tracker.peak == 9 / 180  # 9 of 90 alone: too few attempts
+    tracker.new_segment()
+    assert tracker.peak == 0.0
+    tracker.add({"target_successes": 2, "target_attempts": 100, "frames": 1, "episodes": 1})
+    assert tracker.peak == 0.01
+
+
 def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path):
     """The goal takes what remains of --total-frames; failure analysis does not wait for
     all of it to be spent: after each frames_per_skill of it below the failure threshold

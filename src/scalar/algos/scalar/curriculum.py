@@ -253,7 +253,7 @@ def train_scalar(
         plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], cfg.scalar.max_plan)
         state = learner.set_task(state, table, plan, skill_run.budget)
         threshold = cfg.goal_success if is_goal else cfg.graduate_at
-        tracker = SkillProgress()
+        tracker = SkillProgress(min_attempts=cfg.min_attempts)
         start, frames, target_frames = time.perf_counter(), 0, 0.0
         outcome = None
         for _ in range(skill_run.budget - skill_run.spent_updates):
@@ -292,21 +292,25 @@ def train_scalar(
                     break
             if tracker.count >= cfg.min_attempts and tracker.rate >= threshold:
                 break
+            segment_end = is_goal and skill_run.spent_updates % learner.derived.num_updates == 0
             if (
-                is_goal
+                segment_end
                 and cfg.analysis.enabled
-                and skill_run.spent_updates % learner.derived.num_updates == 0
                 and skill_run.spent_updates < skill_run.budget
-                and tracker.rate < cfg.analysis.failure_below
+                and tracker.peak < cfg.analysis.failure_below
                 and restarts.get(target.skill, 0) < cfg.max_restarts
             ):
                 # the goal takes what remains of --total-frames: it is reviewed for
-                # failure after each frames_per_skill of it, not only once all is spent
+                # failure after each frames_per_skill of it that never reached the failure
+                # threshold, not only once all is spent (a goal whose rate reached it and
+                # dipped is learning: restarting it would discard that)
                 context = {"success_rate": tracker.rate, "frames": frames}
                 outcome = analysis.on_failure(state, kb, steps, context)
                 if outcome.changed:
                     break
                 outcome = None
+            if segment_end:
+                tracker.new_segment()
         spent = skill_run.spent_updates >= skill_run.budget
         if (
             (outcome is None or not outcome.changed)

@@ -17,16 +17,27 @@ class SkillProgress:
     """Running success statistics of the skill in training."""
 
     window: int = 8
+    min_attempts: int = 32
+    """Attempts in the window before its rate counts toward ``peak``."""
     successes: list[float] = field(default_factory=list)
     attempts: list[float] = field(default_factory=list)
     frames: list[float] = field(default_factory=list)
     episodes: list[float] = field(default_factory=list)
+    peak: float = 0.0
+    """The best windowed rate since ``new_segment`` (of windows with ``min_attempts``):
+    a goal that reached the failure threshold in its last segment is learning, even if
+    its noisy window sits below it at the review."""
 
     def add(self, metrics: dict) -> None:
         self.successes = (self.successes + [float(metrics["target_successes"])])[-self.window :]
         self.attempts = (self.attempts + [float(metrics["target_attempts"])])[-self.window :]
         self.frames = (self.frames + [float(metrics["frames"])])[-self.window :]
         self.episodes = (self.episodes + [float(metrics["episodes"])])[-self.window :]
+        if self.count >= self.min_attempts:
+            self.peak = max(self.peak, self.rate)
+
+    def new_segment(self) -> None:
+        self.peak = 0.0
 
     @property
     def episode_length(self) -> float | None:
