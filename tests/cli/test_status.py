@@ -124,3 +124,38 @@ def test_a_baseline_shows_its_score_and_leading_achievements(tmp_path):
     assert "ppo-fc on classic" in out and "state: finished" in out
     assert "compilations 1" in out and "latest update: 8, 5,000 SPS" in out
     assert "Crafter score 3.5%; collect_wood 90%, place_table 40%" in out
+
+
+def test_an_experiment_lists_every_run_with_its_state_and_owner(tmp_path):
+    exp = tmp_path / "exp"
+    cells = [{"key": "reset-0"}, {"key": "reset-0.9"}, {"key": "../../elsewhere"}]
+    (exp / "runs" / "reset-0").mkdir(parents=True)
+    (exp / "experiment.json").write_text(json.dumps({"experiment": "reset", "cells": cells}))
+    seeds = exp / "runs" / "reset-0"
+    (seeds / "seeds.json").write_text(json.dumps({"kind": "seeds", "seeds": [0, 1], "config": {}}))
+    for k, state in enumerate(("finished", "running")):
+        run = seeds / f"seed-{k}"
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"algo": "scalar"}))
+        (run / "status.json").write_text(json.dumps({"state": state, "frames": 1000 * (k + 1)}))
+    owned = RunDir(seeds / "seed-1").acquire()
+    try:
+        data = json.loads(runner.invoke(app, ["status", str(exp), "--json"]).output)
+        rows = {r["run"]: (r["state"], r["frames"], r["holder"]) for r in data["runs"]}
+        assert rows == {
+            "reset-0/seed-0": ("finished", 1000, None),
+            "reset-0/seed-1": ("running", 2000, os.getpid()),
+            "reset-0.9": ("absent", None, None),
+        }  # a key that leaves the experiment is never read
+    finally:
+        owned.release()
+    out = " ".join(runner.invoke(app, ["status", str(exp)]).output.split())
+    assert "running, unowned (killed?)" in out and "1 absent, 1 finished, 1 running" in out
+    seeds_out = runner.invoke(app, ["status", str(seeds), "--json"]).output
+    assert [r["run"] for r in json.loads(seeds_out)["runs"]] == [
+        "seed-0 (seed 0)",
+        "seed-1 (seed 1)",
+    ]
+    (exp / "experiment.json").write_text('{"cells": 3}')
+    result = runner.invoke(app, ["status", str(exp)])
+    assert result.exit_code == 2 and "'cells' is not a list" in result.output

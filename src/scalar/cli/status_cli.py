@@ -14,24 +14,49 @@ from scalar.cli.common import fail
 
 
 def status_cmd(
-    run_dir: Path = typer.Argument(..., help="A run directory (SCALAR or a baseline)."),
+    run_dir: Path = typer.Argument(
+        ..., help="A run directory (SCALAR or a baseline), a seeds or an experiment directory."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the status as JSON."),
 ) -> None:
     """Where a run stands: whether a process owns it now, frames against its budget,
     each trained skill's frames, share on target, success and restarts, the latest
-    curve point and the goal plan before and after analysis. Never takes the run's
+    curve point and the goal plan before and after analysis; for a seeds or an
+    experiment directory, every run's state, frames and owner. Never takes a run's
     lock: safe on a live run."""
-    from scalar.experiments.run_status import run_status
+    from scalar.experiments.run_status import collection_status, run_status
     from scalar.experiments.rundir import RunDirError
 
+    out = Console(width=None if sys.stdout.isatty() else 160)
     try:
-        status = run_status(run_dir)
+        status = collection_status(run_dir) or run_status(run_dir)
     except RunDirError as err:
         fail(str(err))
     if as_json:
         print(json.dumps(status, indent=2))
-        return
-    print_status(status, Console(width=None if sys.stdout.isatty() else 160))
+    elif "runs" in status:
+        print_collection(status, out)
+    else:
+        print_status(status, out)
+
+
+def print_collection(s: dict, console: Console) -> None:
+    """An experiment's or a seeds directory's runs, one row each, and the counts."""
+    table = Table(title=f"{s['kind']} {s['name']}")
+    for column in ("run", "state", "frames", "owned by"):
+        table.add_column(column, justify="right" if column == "frames" else "left")
+    for r in s["runs"]:
+        holder = r.get("holder")
+        owner = "-" if holder is None else (f"pid {holder}" if holder > 0 else "a process")
+        state = r["state"]
+        if state == "running" and holder is None:
+            state = "running, unowned (killed?)"
+        table.add_row(r["run"], str(state), _frames(r["frames"]), owner)
+    console.print(table)
+    counts: dict[str, int] = {}
+    for r in s["runs"]:
+        counts[str(r["state"])] = counts.get(str(r["state"]), 0) + 1
+    console.print(", ".join(f"{n} {state}" for state, n in sorted(counts.items())), highlight=False)
 
 
 def _state_line(s: dict) -> str:

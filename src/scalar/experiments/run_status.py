@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from scalar.experiments.report_io import Skip, read_json
-from scalar.experiments.rundir import LOCK_NAME, RunDir
+from scalar.experiments.rundir import LOCK_NAME, RunDir, RunDirError
 
 RECORD_FIELDS = (
     "skill",
@@ -167,3 +167,63 @@ def _records(path: Path, notes: list[str]) -> list[dict] | None:
         notes.append(f"library/{why}")
         return None
     return [{k: r.get(k) for k in RECORD_FIELDS} for r in records]
+
+
+def collection_status(path: Path) -> dict[str, Any] | None:
+    """One row per run of an experiment directory (its cells, their seeds) or of a
+    seeds directory; None when ``path`` is neither. RunDirError when its
+    experiment.json or seeds.json is unreadable."""
+    from scalar.experiments.seeds import is_seeds_dir, read_seeds
+
+    path = Path(path)
+    if (path / "experiment.json").is_file():
+        try:
+            spec = read_json(path / "experiment.json")
+        except Skip as why:
+            raise RunDirError(f"{path}/{why}") from None
+        cells = spec.get("cells")
+        if not isinstance(cells, list):
+            raise RunDirError(f"{path}/experiment.json: 'cells' is not a list")
+        rows = []
+        for cell in cells:
+            key = cell.get("key") if isinstance(cell, dict) else None
+            if not isinstance(key, str) or not _relative(key):
+                continue
+            for label, run in _runs_of(path / "runs" / key, key):
+                rows.append(_row(label, run))
+        return {"kind": "experiment", "name": spec.get("experiment"), "runs": rows}
+    if is_seeds_dir(path):
+        seeds = read_seeds(path)["seeds"]
+        rows = [_row(f"seed-{k} (seed {s})", path / f"seed-{k}") for k, s in enumerate(seeds)]
+        return {"kind": "seeds", "name": str(path), "runs": rows}
+    return None
+
+
+def _relative(key: str) -> bool:
+    parts = Path(key).parts
+    return bool(parts) and not Path(key).is_absolute() and ".." not in parts
+
+
+def _runs_of(cell: Path, key: str) -> list[tuple[str, Path]]:
+    from scalar.experiments.seeds import is_seeds_dir, read_seeds
+
+    if is_seeds_dir(cell):
+        try:
+            count = len(read_seeds(cell)["seeds"])
+        except RunDirError:
+            return [(key, cell)]
+        return [(f"{key}/seed-{k}", cell / f"seed-{k}") for k in range(count)]
+    return [(key, cell)]
+
+
+def _row(label: str, run: Path) -> dict[str, Any]:
+    row: dict[str, Any] = {"run": label, "state": "absent", "frames": None, "holder": None}
+    if not run.is_dir() or not any(run.iterdir()):
+        return row
+    row["holder"] = lock_holder(run)
+    try:
+        status = RunDir.open(run).status
+    except RunDirError as err:
+        return row | {"state": "unreadable", "error": str(err)}
+    row["state"], row["frames"] = status.get("state"), _number(status.get("frames"))
+    return row
