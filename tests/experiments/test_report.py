@@ -144,6 +144,8 @@ def test_sections_of_a_run_with_analysis(scalar_run):
     )
     assert "report machine" in parts["config"] and "jax.devices()" in parts["config"]
     assert "wall_time_s" in parts["config"] and "compilations" in parts["config"]
+    assert "Trained skills (library records)" in parts["config"]
+    assert "<td>Collect Wood(2)</td>" in parts["config"] and "on target" in parts["config"]
     assert "goal: place_table" in parts["tables"] and "50.0" in parts["tables"]
     assert parts["curves"].count('src="data:image/png;base64,') == 2
     assert "<svg" in parts["skills"] and "1. Collect Wood ×2" in html.unescape(parts["skills"])

@@ -131,8 +131,36 @@ def config_section(subject: Subject) -> str:
             ("config.json", lambda: pre_json(read_json(path / "config.json"))),
             ("status.json", lambda: table(["", ""], status_rows(read_json(path / "status.json")))),
         ]
+        if is_scalar(path):
+            parts.append(("Trained skills (library records)", lambda: records_html(path)))
     shown = [f"<h3>{esc(title)}</h3>{guarded(build)}" for title, build in parts]
     return "\n".join([*shown, guarded(hardware_html)])
+
+
+def records_html(run: Path) -> str:
+    """Each trained skill's frames, share of them on target, training success,
+    graduation, restarts and retrains, from the library (``scalar status`` prints it)."""
+    records = read_json(run / "library" / "meta.json").get("records")
+    if not isinstance(records, list):
+        raise Skip("library/meta.json: no records")
+    header = ["skill", "frames", "on target", "success", "graduated", "restarts", "retrains"]
+    rows = []
+    for r in records:
+        if not isinstance(r, dict):
+            continue
+        share, rate = r.get("target_frame_fraction"), r.get("success_rate")
+        rows.append(
+            [
+                f"{r.get('skill')}({r.get('n')})",
+                f"{r['frames']:,}" if isinstance(r.get("frames"), int) else r.get("frames"),
+                f"{share:.0%}" if isinstance(share, int | float) else share,
+                f"{rate:.1%}" if isinstance(rate, int | float) else rate,
+                "yes" if r.get("graduated") else "no",
+                r.get("restarts", 0),
+                r.get("retrains", 0),
+            ]
+        )
+    return table(header, rows)
 
 
 def _cells_html(path: Path) -> str:
