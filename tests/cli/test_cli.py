@@ -337,3 +337,17 @@ def test_max_active_is_recorded_and_bounds_the_runs_routing(tmp_path, monkeypatc
     assert TrainRunConfig.from_dict(recorded).scalar.max_active == 7
     bounds = [routing_bound(c.scalar, load_run_kb(c), c.goal, merge=True) for c in seen]
     assert [b.max_active for b in bounds] == [7, 3 + 2]
+
+
+def test_a_state_change_keeps_everything_the_status_said_but_the_state(tmp_path):
+    """Ctrl-C, SIGTERM or a crash rewrite status.json: frames, budgets, wall time, curves
+    and the compile count stay (an interrupted diamond run had kept only two fields)."""
+    from scalar.cli.main import _progress_of
+    from scalar.experiments.rundir import RunDir
+
+    run = RunDir.create(tmp_path / "run", {"algo": "scalar"})
+    fields = {"frames": 7, "skills_done": 2, "compilations": 1, "wall_time_s": 3.5}
+    run.set_status("running", **fields, eval_points=2, error="stale")
+    run.set_status("interrupted", **_progress_of(run))
+    assert run.status == {"state": "interrupted", **fields, "eval_points": 2}
+    run.release()

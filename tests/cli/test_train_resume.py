@@ -65,7 +65,10 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     proc.wait()
     before = _records(run)
     assert [r["skill"] for r in before] == ["Collect Wood"]
-    assert json.loads((run / "status.json").read_text())["state"] == "running"
+    killed = json.loads((run / "status.json").read_text())
+    # saved at the skill boundary: the compile count and the budgets, for `scalar status`
+    assert killed["state"] == "running" and killed["compilations"] == 1
+    assert killed["frames_per_skill"] == 2048 and killed["skills_done"] == 1
     resumed = _scalar("resume", str(run))
     output, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, output

@@ -162,12 +162,13 @@ def _scalar_config(
 
 
 def _progress_of(run) -> dict:
-    """What status.json says about progress (frames, skills), kept when the state changes."""
+    """What status.json says about progress (frames, skills, budgets, wall time, curves,
+    compilations), kept when the state changes."""
     try:
         status = run.status
     except Exception:  # noqa: BLE001 - an unreadable status has nothing to keep
         return {}
-    return {k: status[k] for k in ("frames", "skills_done") if k in status}
+    return {k: v for k, v in status.items() if k not in ("state", "error")}
 
 
 def _run_curriculum(cfg, run) -> None:

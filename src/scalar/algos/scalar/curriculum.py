@@ -236,7 +236,7 @@ def train_scalar(
             skills_done=len(library.records),
             wall_time_s=prior_wall + time.perf_counter() - began,
             **curves.status(),
-            **fields,
+            **({"compilations": learner.trace_count} | fields),
         )
 
     while True:
