@@ -36,7 +36,8 @@ def scalar_run(tmp_path):
     (run / "library").mkdir(parents=True)
     config = {"algo": "scalar", "env": {"name": "classic"}, "goal": "place_table"}
     (run / "config.json").write_text(json.dumps(config | {"total_frames": 4000}))
-    (run / "status.json").write_text(json.dumps({"state": "running", "frames": 600}))
+    status = {"state": "running", "frames": 600, "checkpoint_frames": 728}
+    (run / "status.json").write_text(json.dumps(status))
     (run / "library" / "meta.json").write_text(json.dumps({"records": [RECORD]}))
     update = {"skill": "Place Table", "skill_frames": 256, "skill_budget": 1024, "sps": 900.0}
     update |= {"frames": 856, "success_rate": 0.25, "target_frame_fraction": 0.4}
@@ -57,6 +58,7 @@ def test_a_killed_run_says_so_and_how_to_continue_it(tmp_path):
     assert "no process owns it (killed or crashed)" in out and f"scalar resume {run}" in out
     assert "frames: 856 of 4,000 (21.4%)" in out  # the latest update, past the last save
     assert "latest update: Place Table, 256/1,024 skill frames" in out
+    assert "mid-skill checkpoint at 728 frames: a resume goes on from there" in out
     assert "Collect Wood(2)" in out and "frames outside these records: 256" in out
     assert "goal success 12.5% ± 5.0%" in out and "1. Collect Wood(2) 75%" in out
     data = json.loads(runner.invoke(app, ["status", str(run), "--json"]).output)

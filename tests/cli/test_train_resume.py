@@ -51,6 +51,8 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
         "1.0",
         "--eval-every",
         "0",
+        "--checkpoint-every",
+        "4",
         "--out",
         str(run),
         *TINY,
@@ -58,7 +60,12 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     ]
     proc = _scalar(*args)
     deadline = time.time() + 300
-    while not _records(run) and time.time() < deadline and proc.poll() is None:
+    progress = run / "progress" / "meta.json"
+
+    def in_second_skill() -> bool:  # its mid-skill checkpoint is written
+        return bool(_records(run)) and progress.is_file() and "Make" in progress.read_text()
+
+    while not in_second_skill() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert proc.poll() is None, proc.stdout.read()
     proc.send_signal(signal.SIGKILL)  # mid-way through the second (last) skill
@@ -66,9 +73,11 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     before = _records(run)
     assert [r["skill"] for r in before] == ["Collect Wood"]
     killed = json.loads((run / "status.json").read_text())
-    # saved at the skill boundary: the compile count and the budgets, for `scalar status`
+    # the compile count, the budgets and the checkpoint, for `scalar status`
     assert killed["state"] == "running" and killed["compilations"] == 1
     assert killed["frames_per_skill"] == 2048 and killed["skills_done"] == 1
+    saved = json.loads(progress.read_text())
+    assert killed["checkpoint_frames"] == saved["attempt_start_frames"] + saved["frames"]
     resumed = _scalar("resume", str(run))
     output, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, output
@@ -81,6 +90,12 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     # the frames the killed attempt spent are counted, not lost: status counts all spent
     metrics = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert status["frames"] == metrics[-1]["frames"]
+    # resumed from the mid-skill checkpoint: each update is logged once, none twice
+    steps = {
+        b - a for a, b in zip([0] + [r["frames"] for r in metrics], [r["frames"] for r in metrics])
+    }
+    assert steps == {128}  # the smoke preset's 8 envs x 16 steps
+    assert not progress.exists()
     assert status["frames"] >= sum(r["frames"] for r in after)
     # a finished run cannot be resumed, and eval reads it
     result = runner.invoke(app, ["resume", str(run)])

@@ -52,6 +52,7 @@ def _scalar_config(
     ephemeral_substitution=True,
     reset_reserve=4,
     max_active=None,
+    checkpoint_every=None,
 ):
     from scalar.algos import get_algorithm
     from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
@@ -90,6 +91,10 @@ def _scalar_config(
         fail(f"--total-frames must be > 0, got {total_frames}")
     if eval_episodes < 1:
         fail(f"--eval-episodes must be >= 1, got {eval_episodes}")
+    if checkpoint_every is not None and checkpoint_every < 0:
+        fail(
+            f"--checkpoint-every must be >= 0 (0: at skill boundaries only), got {checkpoint_every}"
+        )
     try:
         from scalar.rl.algorithm import parse_setting
 
@@ -113,7 +118,11 @@ def _scalar_config(
             scalar = ScalarConfig(
                 max_skills=max_skills, shared_layers=shared_layers, max_active=max_active
             )
-        derive(ppo, frames_per_skill)
+        per_update = derive(ppo, frames_per_skill).frames_per_update
+        if checkpoint_every is None:
+            from scalar.cli.runs_cli import CHECKPOINT_FRAMES
+
+            checkpoint_every = max(1, round(CHECKPOINT_FRAMES / per_update))
         cfg = TrainRunConfig(
             EnvConfig(
                 name=env,
@@ -134,6 +143,7 @@ def _scalar_config(
             eval_every=max(1, frames_per_skill // 8) if eval_every is None else eval_every,
             eval_episodes=eval_episodes,
             ephemeral_substitution=ephemeral_substitution,
+            checkpoint_every=checkpoint_every,
         )
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:
@@ -312,6 +322,12 @@ def train_cmd(
         "plan's + 2). Analysis that would grow the plan past it is refused; a larger bound "
         "costs routing padding.",
     ),
+    checkpoint_every: int | None = typer.Option(
+        None,
+        help="Updates between mid-skill checkpoints (RUN_DIR/progress), so `scalar resume` "
+        "loses at most that much of a long skill (default: about every 819k frames; 0: at "
+        "skill boundaries only).",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -347,6 +363,7 @@ def train_cmd(
         ephemeral_substitution,
         reset_reserve,
         max_active,
+        checkpoint_every,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")
@@ -363,8 +380,8 @@ def train_cmd(
 
 @app.command("resume")
 def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted run.")) -> None:
-    """Continue an interrupted run: a baseline from its latest checkpoint, SCALAR from its
-    last completed skill."""
+    """Continue an interrupted run from its latest checkpoint: a baseline's, or SCALAR's
+    mid-skill checkpoint (else its last completed skill)."""
     from scalar.algos import entry
     from scalar.experiments.rundir import RunDir, RunDirError
     from scalar.experiments.seeds import is_seeds_dir

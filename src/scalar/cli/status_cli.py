@@ -90,6 +90,12 @@ def print_status(s: dict, console: Console) -> None:
     if s.get("compilations") is not None:
         frames += f"; compilations {s['compilations']}"
     console.print(frames, highlight=False)
+    if s.get("checkpoint_frames") is not None:
+        console.print(
+            f"mid-skill checkpoint at {_frames(s['checkpoint_frames'])} frames: "
+            "a resume goes on from there",
+            highlight=False,
+        )
     now = s.get("now")
     if now and "skill" in now:
         console.print(

@@ -97,6 +97,7 @@ def run_status(run_path: Path) -> dict[str, Any]:
         "frames_per_skill": _number(config.get("frames_per_skill")),
         "wall_time_s": _number(status.get("wall_time_s")),
         "compilations": status.get("compilations"),
+        "checkpoint_frames": _number(status.get("checkpoint_frames")),
         "notes": notes,
     }
     last = _last(run.path / "metrics.jsonl", notes)

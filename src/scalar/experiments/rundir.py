@@ -220,9 +220,14 @@ class RunDir:
         for old in done[:-keep]:
             shutil.rmtree(old, ignore_errors=True)
 
-    def truncate_metrics(self, update: int) -> None:
-        """Drop records past ``update`` (logged after the checkpoint a resume starts from)."""
-        kept = [r for r in self.read_metrics() if int(r.get("update", 0)) <= update]
+    def truncate_metrics(self, update: int | None = None, *, frames: int | None = None) -> None:
+        """Drop records past ``update`` (a baseline's) or past ``frames`` (SCALAR's, whose
+        records count frames over the run): logged after the checkpoint a resume starts
+        from, they are trained again."""
+        if frames is not None:
+            kept = [r for r in self.read_metrics() if int(r.get("frames", 0)) <= frames]
+        else:
+            kept = [r for r in self.read_metrics() if int(r.get("update", 0)) <= (update or 0)]
         file = self.path / "metrics.jsonl"
         if not file.is_file():
             return

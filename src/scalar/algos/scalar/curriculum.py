@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from scalar.algos.ppo_trxl import TRXLConfig
@@ -19,6 +20,13 @@ from scalar.algos.scalar.evaluate import ScalarEvaluator
 from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
 from scalar.algos.scalar.library import Library, SkillRecord, load_library, save_library
 from scalar.algos.scalar.network import BackboneConfig
+from scalar.algos.scalar.progress import (
+    SkillCheckpoint,
+    clear_progress,
+    read_progress,
+    restore_state,
+    write_progress,
+)
 from scalar.algos.scalar.review import AnalysisConfig, TrajectoryAnalysis, replace_skill
 from scalar.algos.scalar.run_analyst import LLMSettings, build_analyst
 from scalar.algos.scalar.tasks import SkillProgress, next_task, routing_bound
@@ -30,6 +38,7 @@ from scalar.experiments.curves import Curves
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
 from scalar.planner import plan as make_plan
+from scalar.rl.checkpoint import CheckpointError
 from scalar.rl.config import PPOConfig, derive
 from scalar.rl.devices import device_count
 from scalar.rl.skeleton import check_finite
@@ -71,6 +80,10 @@ class TrainRunConfig:
     """Frames (over all skills) between evaluations of the goal plan on fresh worlds
     with no restores (RUN_DIR/evals.jsonl, the curves); 0: none."""
     eval_episodes: int = 256
+    checkpoint_every: int = 50
+    """Updates between mid-skill checkpoints (RUN_DIR/progress, ``progress.py``), so a
+    resume loses at most that much of a long skill; 0: the library at skill boundaries
+    only."""
     ephemeral_substitution: bool = True
     """Appendix D.2: a skill that needs an ephemeral gain (a table next to the agent)
     takes the placing skill's requirements and consumption instead, and places it
@@ -120,6 +133,7 @@ class TrainRunConfig:
                     "seed",
                     "eval_every",
                     "eval_episodes",
+                    "checkpoint_every",
                 )
                 if k in d
             },
@@ -215,14 +229,24 @@ def train_scalar(
     restarts = library.restarts  # saved with the library: the bound holds across resumes
     retrains: dict[str, int] = {}
     runs: dict[str, _SkillRun] = {}
+    # a mid-skill checkpoint of this library: the skill in training goes on from it
+    pending = read_progress(run.path, len(library.records), library.kb)
+    run_frames = total_frames
+    if pending is not None:
+        total_frames, run_frames = pending.attempt_start_frames, pending.run_frames
+        run.truncate_metrics(frames=run_frames)  # logged after it: they are trained again
+        runs = {k: _SkillRun(**v) for k, v in pending.runs.items()}
+        retrains = {str(k): int(v) for k, v in pending.retrains.items()}
+        key = jnp.asarray(pending.key, jnp.uint32)
+    saved_frames = run_frames if pending is not None else None
     budget_spent = False
-    resumed = bool(library.records) or library.params is not None
+    resumed = bool(library.records) or library.params is not None or pending is not None
     prior_wall = float(run.status.get("wall_time_s") or 0.0) if resumed else 0.0
     began = time.perf_counter()
-    curves = Curves(run, cfg.eval_every, resumed, total_frames)
+    curves = Curves(run, cfg.eval_every, resumed, run_frames)
     if curves.on:
         if resumed:
-            run.truncate_evals(total_frames)
+            run.truncate_evals(run_frames)
         curves.evaluator = ScalarEvaluator(
             cfg.env, learner.net, cfg.scalar.max_plan, cfg.eval_episodes
         )
@@ -235,6 +259,7 @@ def train_scalar(
             frames_per_skill=cfg.frames_per_skill,
             skills_done=len(library.records),
             wall_time_s=prior_wall + time.perf_counter() - began,
+            checkpoint_frames=saved_frames,
             **curves.status(),
             **({"compilations": learner.trace_count} | fields),
         )
@@ -255,6 +280,19 @@ def train_scalar(
         threshold = cfg.goal_success if is_goal else cfg.graduate_at
         tracker = SkillProgress(min_attempts=cfg.min_attempts)
         start, frames, target_frames = time.perf_counter(), 0, 0.0
+        if pending is not None:
+            if (pending.skill, pending.plan) != (target.skill, [(s.skill, s.n) for s in steps]):
+                raise CheckpointError(
+                    f"{run.path}/progress trains {pending.skill}, but the library's next "
+                    f"task is {target.skill} (remove it to resume from the last finished skill)"
+                )
+            state = restore_state(run.path, state)
+            if device_count(None) > 1:
+                state = learner.place(state)
+            tracker = SkillProgress(**pending.tracker)
+            frames, target_frames = pending.frames, pending.target_frames
+            start -= pending.skill_wall_s
+            pending = None
         outcome = None
         for _ in range(skill_run.budget - skill_run.spent_updates):
             state, metrics = learner.update(state)
@@ -311,6 +349,28 @@ def train_scalar(
                 outcome = None
             if segment_end:
                 tracker.new_segment()
+            if (
+                cfg.checkpoint_every
+                and skill_run.spent_updates % cfg.checkpoint_every == 0
+                and skill_run.spent_updates < skill_run.budget
+            ):
+                checkpoint = SkillCheckpoint(
+                    skill=target.skill,
+                    plan=[(s.skill, s.n) for s in steps],
+                    records=len(library.records),
+                    kb=library.kb,
+                    attempt_start_frames=total_frames,
+                    frames=frames,
+                    target_frames=target_frames,
+                    skill_wall_s=time.perf_counter() - start,
+                    tracker=asdict(tracker),
+                    runs={k: asdict(v) for k, v in runs.items()},
+                    retrains=dict(retrains),
+                    key=np.asarray(key).tolist(),
+                )
+                write_progress(run.path, checkpoint, state)
+                saved_frames = total_frames + frames
+                status("running")
         spent = skill_run.spent_updates >= skill_run.budget
         if (
             (outcome is None or not outcome.changed)
@@ -351,6 +411,8 @@ def train_scalar(
             library.kb = kb.model_dump(mode="json")
             table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
             save_library(lib_path, library)
+            clear_progress(run.path)
+            saved_frames = None
             status("running")
             continue
         library.records.append(
@@ -370,6 +432,8 @@ def train_scalar(
         )
         library.params = jax.device_get(state.params)  # a host copy: updates donate state
         save_library(lib_path, library)
+        clear_progress(run.path)
+        saved_frames = None
         status("running")
     if curves.on and (curves.last is None or curves.last["frames"] < total_frames):
         goal_steps = make_plan(kb, cfg.goal, merge_ephemeral=merge).steps

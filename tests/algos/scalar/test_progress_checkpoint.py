@@ -1,0 +1,121 @@
+"""Mid-skill checkpoints: a SCALAR run interrupted inside a skill resumes from its last
+checkpoint and trains exactly as the uninterrupted run does."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
+
+from scalar.algos.scalar.curriculum import train_scalar
+from scalar.algos.scalar.library import load_library
+from scalar.algos.scalar.progress import progress_path
+from scalar.experiments.rundir import RunDir
+from scalar.experiments.sinks import JsonlSink
+from scalar.rl.checkpoint import CheckpointError
+
+UPDATES = 6
+"""Per skill (Collect Wood, then Place Table): graduate_at 1.0 and no retrains, so each
+spends exactly its budget."""
+
+
+def _config(**fields):
+    return place_table_run(
+        UPDATES, graduate_at=1.0, max_retrains=0, checkpoint_every=2, seed=3, **fields
+    )
+
+
+class StopAfter:
+    """A progress callback that interrupts the run after ``n`` updates (like Ctrl-C)."""
+
+    def __init__(self, n: int):
+        self.n, self.seen = n, 0
+
+    def __call__(self, record: dict) -> None:
+        self.seen += 1
+        if self.seen == self.n:
+            raise KeyboardInterrupt
+
+
+def _metrics(run: RunDir) -> list[dict]:
+    return run.read_metrics()
+
+
+def test_a_run_stopped_mid_skill_resumes_from_its_checkpoint_exactly(tmp_path):
+    cfg = _config()
+    whole = RunDir.create(tmp_path / "whole", cfg.to_dict())
+    expected = train_scalar(cfg, whole, [JsonlSink(whole)])
+
+    cut = RunDir.create(tmp_path / "cut", cfg.to_dict())
+    # the second skill's 5th update: its checkpoint at update 4 is the latest
+    with pytest.raises(KeyboardInterrupt):
+        train_scalar(cfg, cut, [JsonlSink(cut)], progress=StopAfter(UPDATES + 5))
+    meta = json.loads((progress_path(cut.path) / "meta.json").read_text())
+    assert meta["skill"] == "Place Table" and meta["frames"] == 4 * FRAMES_PER_UPDATE
+    assert meta["records"] == 1
+    # five updates of Place Table were logged; the fifth comes after the checkpoint
+    assert len(_metrics(cut)) == UPDATES + 5
+
+    seen = []
+    resumed = train_scalar(cfg, cut, [JsonlSink(cut)], progress=seen.append)
+    # only what came after the checkpoint is trained again
+    assert len(seen) == UPDATES - 4
+    assert [r["skill_frames"] for r in seen] == [5 * FRAMES_PER_UPDATE, 6 * FRAMES_PER_UPDATE]
+    assert not progress_path(cut.path).exists()  # the library now holds it all
+
+    # the same optimisation from the same envs and frontiers: identical parameters
+    same = jax.tree.map(np.array_equal, expected.params, resumed.params)
+    assert all(jax.tree.leaves(same))
+    assert [r.frames for r in resumed.records] == [r.frames for r in expected.records]
+    assert [r.success_rate for r in resumed.records] == [r.success_rate for r in expected.records]
+    # the log has each update once, as the uninterrupted run's has
+    drop = ("sps",)
+    strip = [{k: v for k, v in r.items() if k not in drop} for r in _metrics(cut)]
+    assert strip == [{k: v for k, v in r.items() if k not in drop} for r in _metrics(whole)]
+    status = cut.status
+    assert status["state"] == "finished" and status["compilations"] == 1
+    assert status["checkpoint_frames"] is None
+
+
+def test_a_checkpoint_of_an_older_library_is_ignored(tmp_path):
+    """Written before the library's last save (a crash between the two): the library
+    supersedes it and the run goes on from the skill boundary."""
+    cfg = _config()
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    with pytest.raises(KeyboardInterrupt):  # Collect Wood's 3rd update: checkpoint at 2
+        train_scalar(cfg, run, progress=StopAfter(3))
+    stale = progress_path(run.path).with_name("stale")
+    progress_path(run.path).rename(stale)
+    with pytest.raises(KeyboardInterrupt):  # Place Table's 1st: Collect Wood is saved
+        train_scalar(cfg, run, progress=StopAfter(UPDATES + 1))
+    assert load_library(run.path / "library").trained == {"Collect Wood"}
+    assert not progress_path(run.path).exists()
+    stale.rename(progress_path(run.path))  # records: 0, the library has 1
+    seen = []
+    library = train_scalar(cfg, run, progress=seen.append)
+    assert [r["skill"] for r in seen] == ["Place Table"] * UPDATES
+    assert library.trained == {"Collect Wood", "Place Table"}
+
+
+def test_a_damaged_checkpoint_stops_the_resume_and_is_kept(tmp_path):
+    cfg = _config()
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    with pytest.raises(KeyboardInterrupt):
+        train_scalar(cfg, run, progress=StopAfter(3))
+    meta = progress_path(run.path) / "meta.json"
+    meta.write_text("{ not json")
+    with pytest.raises(CheckpointError, match="remove .*progress"):
+        train_scalar(cfg, run)
+    assert meta.read_text() == "{ not json"  # nothing saved is deleted
+    # the state's arrays truncated: named, not a traceback from orbax
+    meta.unlink()
+    train_run = RunDir.create(tmp_path / "again", cfg.to_dict())
+    with pytest.raises(KeyboardInterrupt):
+        train_scalar(cfg, train_run, progress=StopAfter(3))
+    state_dir = progress_path(train_run.path) / "state"
+    for file in state_dir.rglob("*"):
+        if file.is_file() and file.stat().st_size > 64:
+            file.write_bytes(b"\0" * 16)
+    with pytest.raises(CheckpointError, match="remove .*progress"):
+        train_scalar(cfg, train_run)
