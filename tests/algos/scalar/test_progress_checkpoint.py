@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
 
-from scalar.algos.scalar.curriculum import train_scalar
+from scalar.algos.scalar.curriculum import _SkillRun, train_scalar
 from scalar.algos.scalar.library import load_library
-from scalar.algos.scalar.progress import progress_path
+from scalar.algos.scalar.progress import SKILL_RUN_FIELDS, progress_path
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import JsonlSink
 from scalar.rl.checkpoint import CheckpointError
@@ -104,10 +104,23 @@ def test_a_damaged_checkpoint_stops_the_resume_and_is_kept(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         train_scalar(cfg, run, progress=StopAfter(3))
     meta = progress_path(run.path) / "meta.json"
-    meta.write_text("{ not json")
-    with pytest.raises(CheckpointError, match="remove .*progress"):
-        train_scalar(cfg, run)
-    assert meta.read_text() == "{ not json"  # nothing saved is deleted
+    good = json.loads(meta.read_text())
+    hostile = [
+        "{ not json",
+        json.dumps(good | {"progress_format": 99}),
+        json.dumps(good | {"runs": {"Collect Wood": 5}}),
+        json.dumps(good | {"runs": {"Collect Wood": {"spent_updates": 2, "rm -rf": 1}}}),
+        json.dumps(good | {"tracker": {"window": 8, "nope": 1}}),
+        json.dumps(good | {"key": "abc"}),
+        json.dumps(good | {"frames": None}),
+        json.dumps({k: v for k, v in good.items() if k != "plan"}),
+    ]
+    for text in hostile:
+        meta.write_text(text)
+        with pytest.raises(CheckpointError, match="remove .*progress"):
+            train_scalar(cfg, run)
+        assert meta.read_text() == text  # nothing saved is deleted
+    assert set(_SkillRun.__dataclass_fields__) == SKILL_RUN_FIELDS  # what a resume accepts
     # the state's arrays truncated: named, not a traceback from orbax
     meta.unlink()
     train_run = RunDir.create(tmp_path / "again", cfg.to_dict())

@@ -26,6 +26,7 @@ from typing import Any
 
 import jax
 
+from scalar.algos.scalar.tasks import SkillProgress
 from scalar.rl.checkpoint import (
     CheckpointError,
     read_item,
@@ -38,6 +39,8 @@ from scalar.rl.checkpoint import (
 
 PROGRESS_FORMAT = 1
 PROGRESS_DIR = "progress"
+SKILL_RUN_FIELDS = {"spent_updates", "analyzed", "budget"}
+"""The curriculum's per-skill budget bookkeeping, as saved."""
 
 
 @dataclass
@@ -113,10 +116,17 @@ def read_progress(run_path: Path, records: int, kb: dict) -> SkillCheckpoint | N
         ckpt = SkillCheckpoint(**{k: v for k, v in meta.items() if k in names})
         ckpt.plan = [(str(s), int(n)) for s, n in ckpt.plan]
         ckpt.key = [int(x) for x in ckpt.key]
-        ckpt.records, ckpt.frames = int(ckpt.records), int(ckpt.frames)
+        ckpt.records = int(ckpt.records)
         ckpt.attempt_start_frames = int(ckpt.attempt_start_frames)
         if not all(isinstance(v, dict) for v in (ckpt.tracker, ckpt.runs, ckpt.retrains)):
             raise TypeError("tracker, runs and retrains must be objects")
+        SkillProgress(**ckpt.tracker)
+        for name, skill_run in ckpt.runs.items():
+            if not isinstance(skill_run, dict) or not set(skill_run) <= SKILL_RUN_FIELDS:
+                raise TypeError(f"runs[{name!r}] must be an object of {sorted(SKILL_RUN_FIELDS)}")
+        ckpt.retrains = {str(k): int(v) for k, v in ckpt.retrains.items()}
+        ckpt.frames, ckpt.target_frames = int(ckpt.frames), float(ckpt.target_frames)
+        ckpt.skill_wall_s = float(ckpt.skill_wall_s)
     except (TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: unreadable progress ({err}) {hint}") from None
     if ckpt.records != records or ckpt.kb != kb:
