@@ -36,9 +36,13 @@ def scalar_run(tmp_path):
     (run / "library").mkdir(parents=True)
     config = {"algo": "scalar", "env": {"name": "classic"}, "goal": "place_table"}
     (run / "config.json").write_text(json.dumps(config | {"total_frames": 4000}))
-    status = {"state": "running", "frames": 600, "checkpoint_frames": 728}
+    status = {"state": "running", "frames": 600}
     (run / "status.json").write_text(json.dumps(status))
     (run / "library" / "meta.json").write_text(json.dumps({"records": [RECORD]}))
+    # the mid-skill checkpoint, written against this library (one record)
+    (run / "progress").mkdir()
+    progress = {"records": 1, "attempt_start_frames": 600, "frames": 128}
+    (run / "progress" / "meta.json").write_text(json.dumps(progress))
     update = {"skill": "Place Table", "skill_frames": 256, "skill_budget": 1024, "sps": 900.0}
     update |= {"frames": 856, "success_rate": 0.25, "target_frame_fraction": 0.4}
     lines = [json.dumps(update | {"frames": 728}), json.dumps(update)]
@@ -64,6 +68,16 @@ def test_a_killed_run_says_so_and_how_to_continue_it(tmp_path):
     data = json.loads(runner.invoke(app, ["status", str(run), "--json"]).output)
     assert data["holder"] is None and data["skills"][0]["restarts"] == 1
     assert data["now"]["skill_frames"] == 256 and data["notes"] == []
+
+
+def test_a_checkpoint_of_an_older_library_is_not_where_a_resume_starts(tmp_path):
+    run = scalar_run(tmp_path)
+    stale = {"records": 0, "attempt_start_frames": 0, "frames": 128}
+    (run / "progress" / "meta.json").write_text(json.dumps(stale))
+    assert run_status(run)["checkpoint_frames"] is None
+    (run / "progress" / "meta.json").write_text(json.dumps(stale | {"frames": True}))
+    data = run_status(run)
+    assert data["checkpoint_frames"] is None and "not an integer" in data["notes"][0]
 
 
 def test_the_owner_is_named_across_processes_and_the_lock_is_never_taken(tmp_path):
@@ -103,6 +117,9 @@ def test_damaged_parts_are_named_and_left_out(tmp_path):
     assert result.exit_code == 0, result.output
     assert "left out: library/meta.json: unreadable" in result.output
     assert "evals.jsonl: not a regular file" in result.output
+    (run / "progress" / "meta.json").write_text('{"records": 1, "frames": "128"')
+    result = runner.invoke(app, ["status", str(run)])
+    assert "progress/meta.json: unreadable" in result.output and "checkpoint" not in result.output
     for bad in ("[]", "{bad", "\x00\xff"):
         (run / "status.json").write_text(bad)
         result = runner.invoke(app, ["status", str(run)])

@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from scalar.cli.main import app
+from scalar.experiments.run_status import run_status
 
 TRUE_KB = str(Path(__file__).parents[1] / "data" / "kb" / "classic_true_recipes.json")
 TINY = ["--preset", "smoke", "--kb", TRUE_KB]
@@ -77,7 +78,9 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     assert killed["state"] == "running" and killed["compilations"] == 1
     assert killed["frames_per_skill"] == 2048 and killed["skills_done"] == 1
     saved = json.loads(progress.read_text())
-    assert killed["checkpoint_frames"] == saved["attempt_start_frames"] + saved["frames"]
+    # where `scalar status` says a resume starts is the checkpoint on disk
+    where = run_status(run)["checkpoint_frames"]
+    assert where == saved["attempt_start_frames"] + saved["frames"]
     resumed = _scalar("resume", str(run))
     output, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, output

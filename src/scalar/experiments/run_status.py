@@ -97,7 +97,7 @@ def run_status(run_path: Path) -> dict[str, Any]:
         "frames_per_skill": _number(config.get("frames_per_skill")),
         "wall_time_s": _number(status.get("wall_time_s")),
         "compilations": status.get("compilations"),
-        "checkpoint_frames": _number(status.get("checkpoint_frames")),
+        "checkpoint_frames": None,
         "notes": notes,
     }
     last = _last(run.path / "metrics.jsonl", notes)
@@ -107,6 +107,9 @@ def run_status(run_path: Path) -> dict[str, Any]:
         now = {k: last[k] for k in (*keys, "target_frame_fraction", "sps", "update") if k in last}
         out["now"] = now
     out["skills"] = _records(run.path / "library" / "meta.json", notes)
+    out["checkpoint_frames"] = _checkpoint(
+        run.path / "progress" / "meta.json", out["skills"], notes
+    )
     out["last_eval"] = _last(run.path / "evals.jsonl", notes)
     if out["skills"] is not None:
         from scalar.algos.scalar.spec_history import goal_plans
@@ -114,6 +117,30 @@ def run_status(run_path: Path) -> dict[str, Any]:
         plans = goal_plans(run.path)
         out["plans"] = None if plans is None else {"start": plans[0], "trained": plans[1]}
     return out
+
+
+def _checkpoint(path: Path, records: list[dict] | None, notes: list[str]) -> int | None:
+    """Where a resume would start: the frames of the mid-skill checkpoint on disk, read
+    from the file itself (status.json is written after it, so a kill between the two
+    leaves status.json a checkpoint behind). None when there is none, or when it was
+    written against an older library (a resume ignores it)."""
+    if not path.exists():
+        return None
+    try:
+        if not path.is_file():
+            raise Skip(f"{path.name}: not a regular file")
+        meta = read_json(path)
+        start, frames, written = (
+            meta.get(k) for k in ("attempt_start_frames", "frames", "records")
+        )
+        if not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in (start, frames, written)
+        ):
+            raise Skip(f"{path.name}: frames or records is not an integer")
+    except Skip as why:
+        notes.append(f"progress/{why}")
+        return None
+    return start + frames if written == len(records or []) else None
 
 
 def _number(value: Any) -> float | None:

@@ -11,6 +11,7 @@ from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
 from scalar.algos.scalar.curriculum import _SkillRun, train_scalar
 from scalar.algos.scalar.library import load_library
 from scalar.algos.scalar.progress import SKILL_RUN_FIELDS, progress_path
+from scalar.experiments.run_status import run_status
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import JsonlSink
 from scalar.rl.checkpoint import CheckpointError
@@ -75,7 +76,7 @@ def test_a_run_stopped_mid_skill_resumes_from_its_checkpoint_exactly(tmp_path):
     assert strip == [{k: v for k, v in r.items() if k not in drop} for r in _metrics(whole)]
     status = cut.status
     assert status["state"] == "finished" and status["compilations"] == 1
-    assert status["checkpoint_frames"] is None
+    assert run_status(cut.path)["checkpoint_frames"] is None
 
 
 def test_a_checkpoint_of_an_older_library_is_ignored(tmp_path):

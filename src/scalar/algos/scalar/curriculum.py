@@ -236,9 +236,8 @@ def train_scalar(
         total_frames, run_frames = pending.attempt_start_frames, pending.run_frames
         run.truncate_metrics(frames=run_frames)  # logged after it: they are trained again
         runs = {k: _SkillRun(**v) for k, v in pending.runs.items()}
-        retrains = {str(k): int(v) for k, v in pending.retrains.items()}
+        retrains = dict(pending.retrains)
         key = jnp.asarray(pending.key, jnp.uint32)
-    saved_frames = run_frames if pending is not None else None
     budget_spent = False
     resumed = bool(library.records) or library.params is not None or pending is not None
     prior_wall = float(run.status.get("wall_time_s") or 0.0) if resumed else 0.0
@@ -259,7 +258,6 @@ def train_scalar(
             frames_per_skill=cfg.frames_per_skill,
             skills_done=len(library.records),
             wall_time_s=prior_wall + time.perf_counter() - began,
-            checkpoint_frames=saved_frames,
             **curves.status(),
             **({"compilations": learner.trace_count} | fields),
         )
@@ -369,7 +367,6 @@ def train_scalar(
                     key=np.asarray(key).tolist(),
                 )
                 write_progress(run.path, checkpoint, state)
-                saved_frames = total_frames + frames
                 status("running")
         spent = skill_run.spent_updates >= skill_run.budget
         if (
@@ -412,7 +409,6 @@ def train_scalar(
             table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
             save_library(lib_path, library)
             clear_progress(run.path)
-            saved_frames = None
             status("running")
             continue
         library.records.append(
@@ -433,7 +429,6 @@ def train_scalar(
         library.params = jax.device_get(state.params)  # a host copy: updates donate state
         save_library(lib_path, library)
         clear_progress(run.path)
-        saved_frames = None
         status("running")
     if curves.on and (curves.last is None or curves.last["frames"] < total_frames):
         goal_steps = make_plan(kb, cfg.goal, merge_ephemeral=merge).steps
