@@ -322,7 +322,7 @@ def test_max_active_is_recorded_and_bounds_the_runs_routing(tmp_path, monkeypatc
     """--max-active sets the routing bound a run compiles (default: the goal plan's
     distinct skills + 2) and config.json records it, so a resume keeps it."""
     import scalar.cli.main as main_mod
-    from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
+    from scalar.algos.scalar.run_config import TrainRunConfig, load_run_kb
     from scalar.algos.scalar.tasks import routing_bound
 
     seen = []

@@ -7,9 +7,10 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.curriculum import train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
 from scalar.algos.scalar.review import AnalysisConfig
+from scalar.algos.scalar.run_config import TrainRunConfig
 from scalar.cli.main import app
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.curves import Curves, default_eval_every

@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 import re
 
-from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.curriculum import train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
 from scalar.algos.scalar.review import AnalysisConfig
 from scalar.algos.scalar.run_analyst import LLMSettings
+from scalar.algos.scalar.run_config import TrainRunConfig
 from scalar.algos.scalar.spec_history import load_versions
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir

@@ -348,9 +348,9 @@ def _eval_baseline(run, episodes, seed, max_steps, out, changed=None) -> None:
 
 def _eval_scalar(run, episodes, seed, max_steps, out, changed=None) -> None:
     from scalar import jaxcache
-    from scalar.algos.scalar.curriculum import TrainRunConfig
     from scalar.algos.scalar.evaluate import evaluate_scalar
     from scalar.algos.scalar.library import load_library
+    from scalar.algos.scalar.run_config import TrainRunConfig
     from scalar.cli.progress import EvalProgress, print_scalar_eval
     from scalar.experiments.rundir import write_json_atomic
     from scalar.rl.checkpoint import CheckpointError

@@ -14,7 +14,7 @@ def _start(kind: str, config: dict, run) -> None:
 
         _run_baseline(BaselineRunConfig.from_dict(config), run)
     else:
-        from scalar.algos.scalar.curriculum import TrainRunConfig
+        from scalar.algos.scalar.run_config import TrainRunConfig
         from scalar.cli.main import _run_curriculum
 
         _run_curriculum(TrainRunConfig.from_dict(config), run)

@@ -328,7 +328,7 @@ def _scalar_run(subject: Subject) -> Path:
 # -- 4. analysis: plans before and after, corrected counts ------------------------------
 def analysis_section(subject: Subject) -> str:
     run = _scalar_run(subject)
-    from scalar.algos.scalar.curriculum import load_run_kb
+    from scalar.algos.scalar.run_config import load_run_kb
     from scalar.skills import parse_kb
 
     cfg, parts = run_config(run), []

@@ -50,7 +50,7 @@ def esc(value: Any) -> str:
 
 
 def run_config(run: Path):
-    from scalar.algos.scalar.curriculum import TrainRunConfig
+    from scalar.algos.scalar.run_config import TrainRunConfig
 
     try:
         return TrainRunConfig.from_dict(read_json(run / "config.json"))

@@ -75,7 +75,7 @@ def frames_on_target(run: Path) -> float | None:
 
 def resources(run: Path) -> dict | None:
     """Figure 3: what the goal's plan gathers with the KB's prior and after analysis."""
-    from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
+    from scalar.algos.scalar.run_config import TrainRunConfig, load_run_kb
     from scalar.planner import plan
     from scalar.skills import parse_kb
 

@@ -26,9 +26,9 @@ def place_table_run(updates_per_skill: int, max_plan: int = 16, **fields):
     """A TrainRunConfig of ``scalar train --preset smoke`` toward place_table on the
     true-recipe KB (Collect Wood(2) -> Place Table), analysis off unless ``fields`` say
     otherwise. At the CLI's sizes, its programs are shared with the CLI tests'."""
-    from scalar.algos.scalar.curriculum import TrainRunConfig
     from scalar.algos.scalar.learner import ScalarConfig
     from scalar.algos.scalar.review import AnalysisConfig
+    from scalar.algos.scalar.run_config import TrainRunConfig
     from scalar.envs.craftax import EnvConfig
     from scalar.rl.config import PPO_SMOKE
 

@@ -10,10 +10,11 @@ import pytest
 from scalar_tasks import place_table_run
 from typer.testing import CliRunner
 
-from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.curriculum import train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
 from scalar.algos.scalar.library import load_library
 from scalar.algos.scalar.review import TrajectoryAnalysis
+from scalar.algos.scalar.run_config import TrainRunConfig
 from scalar.analysis.trajectory import Change, Execution
 from scalar.cli.main import app
 from scalar.envs.craftax import EnvConfig

@@ -9,11 +9,12 @@ import pytest
 from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
 
 from scalar.algos.ppo_trxl import TRXL_SMOKE
-from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.curriculum import train_scalar
 from scalar.algos.scalar.learner import ScalarConfig
 from scalar.algos.scalar.library import load_library
 from scalar.algos.scalar.moe import MoEConfig, init_moe, reset_expert
 from scalar.algos.scalar.review import AnalysisConfig
+from scalar.algos.scalar.run_config import TrainRunConfig
 from scalar.analysis.revision import Revision
 from scalar.envs.craftax import EnvConfig
 from scalar.experiments.rundir import RunDir

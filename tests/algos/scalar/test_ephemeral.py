@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 from scalar_tasks import place_table_run
 
-from scalar.algos.scalar.curriculum import TrainRunConfig, train_scalar
+from scalar.algos.scalar.curriculum import train_scalar
+from scalar.algos.scalar.run_config import TrainRunConfig
 from scalar.experiments.rundir import RunDir
 
 

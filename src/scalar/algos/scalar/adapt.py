@@ -14,10 +14,11 @@ from dataclasses import replace
 import jax
 
 from scalar.algos.scalar.chain import PlanArrays
-from scalar.algos.scalar.curriculum import TrainRunConfig, make_learner
+from scalar.algos.scalar.curriculum import make_learner
 from scalar.algos.scalar.library import load_library, save_library
 from scalar.algos.scalar.review import TrajectoryAnalysis, replace_skill
 from scalar.algos.scalar.run_analyst import build_analyst
+from scalar.algos.scalar.run_config import TrainRunConfig
 from scalar.analysis.revision import Analyst, Revision
 from scalar.envs.craftax import CraftaxEnv
 from scalar.experiments.rundir import RunDir

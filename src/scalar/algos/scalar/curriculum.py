@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from scalar.algos.ppo_trxl import TRXLConfig
 from scalar.algos.scalar.chain import PlanArrays
 from scalar.algos.scalar.evaluate import ScalarEvaluator
 from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
@@ -27,119 +26,24 @@ from scalar.algos.scalar.progress import (
     restore_state,
     write_progress,
 )
-from scalar.algos.scalar.review import AnalysisConfig, TrajectoryAnalysis, replace_skill
-from scalar.algos.scalar.run_analyst import LLMSettings, build_analyst
+from scalar.algos.scalar.review import TrajectoryAnalysis, replace_skill
+from scalar.algos.scalar.run_analyst import build_analyst
+from scalar.algos.scalar.run_config import TrainRunConfig, load_run_kb
 from scalar.algos.scalar.tasks import SkillProgress, next_task, routing_bound
 from scalar.algos.scalar.trxl import ScalarTRXLLearner
 from scalar.analysis.revision import Analyst
-from scalar.envs.craftax import CraftaxEnv, EnvConfig
+from scalar.envs.craftax import CraftaxEnv
 from scalar.envs.vec import RESERVE_COUNTERS
 from scalar.experiments.curves import Curves
 from scalar.experiments.rundir import RunDir
 from scalar.experiments.sinks import Sink
 from scalar.planner import plan as make_plan
 from scalar.rl.checkpoint import CheckpointError
-from scalar.rl.config import PPOConfig, derive
+from scalar.rl.config import PPOConfig
 from scalar.rl.devices import device_count
 from scalar.rl.skeleton import check_finite
-from scalar.skills import KnowledgeBase, load_bundled_kb, load_kb, parse_kb
+from scalar.skills import parse_kb
 from scalar.skills.compile import compile_skills, skill_index
-
-
-@dataclass(frozen=True)
-class TrainRunConfig:
-    """What ``scalar train`` resolves its flags into (stored in config.json)."""
-
-    env: EnvConfig
-    ppo: PPOConfig
-    scalar: ScalarConfig
-    goal: str
-    kb_path: str | None = None
-    """None: the bundled (hand-written) KB of the env."""
-    frames_per_skill: int = 100_000_000
-    total_frames: int | None = None
-    """The run's whole budget (paper: 1e9): each prerequisite takes up to
-    ``frames_per_skill`` of it and the goal skill what remains. None: no total."""
-    reset_prob: float = 0.9
-    graduate_at: float = 0.3
-    goal_success: float = 0.99
-    """Goal skills train to this success rate (or until their budget is spent); they
-    graduate, as every skill does, at ``graduate_at``."""
-    min_attempts: int = 32
-    """Episodes on the target needed before a success rate counts."""
-    max_restarts: int = 3
-    """Refinements (restarts) allowed per skill before its spec is kept as is."""
-    max_retrains: int = 1
-    """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
-    whose analysis changes nothing, trains this many more
-    budgets (from where it stands) before the curriculum builds on it ungraduated."""
-    seed: int = 0
-    analysis: AnalysisConfig = field(default_factory=AnalysisConfig)
-    llm: LLMSettings = field(default_factory=LLMSettings)
-    eval_every: int = 0
-    """Frames (over all skills) between evaluations of the goal plan on fresh worlds
-    with no restores (RUN_DIR/evals.jsonl, the curves); 0: none."""
-    eval_episodes: int = 256
-    checkpoint_every: int = 50
-    """Updates between mid-skill checkpoints (RUN_DIR/progress, ``progress.py``), so a
-    resume loses at most that much of a long skill; 0: the library at skill boundaries
-    only."""
-    ephemeral_substitution: bool = True
-    """Appendix D.2: a skill that needs an ephemeral gain (a table next to the agent)
-    takes the placing skill's requirements and consumption instead, and places it
-    itself; plans, Frontier Checkpointing and analysis follow. False: placements are
-    steps of their own (the ablation, and runs made before this existed)."""
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["env"] = self.env.to_dict()
-        d["algo"] = "scalar"
-        d["derived"] = asdict(derive(self.ppo, self.frames_per_skill))
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainRunConfig:
-        """Rebuild from config.json; ValueError names what is missing or wrong."""
-        try:
-            return cls._from_dict(d)
-        except KeyError as err:
-            raise ValueError(f"config.json: missing field {err}") from None
-        except (TypeError, AttributeError) as err:
-            raise ValueError(f"config.json: {err}") from None
-
-    @classmethod
-    def _from_dict(cls, d: dict) -> TrainRunConfig:
-        scalar = ScalarConfig(**d["scalar"])
-        ppo_type = TRXLConfig if scalar.backbone == "trxl" else PPOConfig
-        return cls(
-            env=EnvConfig.from_dict(d["env"]),
-            ppo=ppo_type(**d["ppo"]),
-            scalar=scalar,
-            analysis=AnalysisConfig(**d.get("analysis", {})),
-            llm=LLMSettings(**d.get("llm", {})),
-            **{
-                k: d[k]
-                for k in (
-                    "goal",
-                    "kb_path",
-                    "frames_per_skill",
-                    "total_frames",
-                    "reset_prob",
-                    "graduate_at",
-                    "goal_success",
-                    "min_attempts",
-                    "max_restarts",
-                    "max_retrains",
-                    "seed",
-                    "eval_every",
-                    "eval_episodes",
-                    "checkpoint_every",
-                )
-                if k in d
-            },
-            # a config written before substitution existed trained without it
-            ephemeral_substitution=bool(d.get("ephemeral_substitution", False)),
-        )
 
 
 def make_learner(env, ppo: PPOConfig, scalar: ScalarConfig, frames_per_skill: int, reset_prob):
@@ -155,10 +59,6 @@ def make_learner(env, ppo: PPOConfig, scalar: ScalarConfig, frames_per_skill: in
 def backbone_of(learner) -> BackboneConfig | None:
     """What the library records about the network before the experts (None: FC)."""
     return getattr(learner.net, "backbone", None)
-
-
-def load_run_kb(cfg: TrainRunConfig) -> KnowledgeBase:
-    return load_kb(cfg.kb_path) if cfg.kb_path else load_bundled_kb(cfg.env.name)
 
 
 @dataclass

@@ -83,7 +83,7 @@ def goal_plans(run_path: Path) -> tuple[list[str], list[str]] | None:
     """The goal's plan with the run's starting KB and with its library's KB (as trained,
     ephemeral substitution as the run had it), as ``Skill(n) [+ folded]`` labels; None
     when either cannot be read or planned."""
-    from scalar.algos.scalar.curriculum import TrainRunConfig, load_run_kb
+    from scalar.algos.scalar.run_config import TrainRunConfig, load_run_kb
     from scalar.planner import PlanningError, plan
     from scalar.planner.render import step_label
     from scalar.skills import KBError, parse_kb
