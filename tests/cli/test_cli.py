@@ -342,12 +342,52 @@ def test_max_active_is_recorded_and_bounds_the_runs_routing(tmp_path, monkeypatc
 def test_a_state_change_keeps_everything_the_status_said_but_the_state(tmp_path):
     """Ctrl-C, SIGTERM or a crash rewrite status.json: frames, budgets, wall time, curves
     and the compile count stay (an interrupted diamond run had kept only two fields)."""
-    from scalar.cli.main import _progress_of
+    from scalar.cli.common import progress_of
     from scalar.experiments.rundir import RunDir
 
     run = RunDir.create(tmp_path / "run", {"algo": "scalar"})
     fields = {"frames": 7, "skills_done": 2, "compilations": 1, "wall_time_s": 3.5}
     run.set_status("running", **fields, eval_points=2, error="stale")
-    run.set_status("interrupted", **_progress_of(run))
+    run.set_status("interrupted", **progress_of(run))
     assert run.status == {"state": "interrupted", **fields, "eval_points": 2}
     run.release()
+
+
+def test_a_resumed_run_says_running_before_its_first_checkpoint(tmp_path, monkeypatch):
+    """status.json read ``interrupted`` beside the resuming process until the first
+    mid-skill checkpoint; it now says ``running`` as the curriculum starts, and keeps
+    what it said of the run's progress."""
+    import scalar.algos.scalar.curriculum as curriculum
+
+    seen = []
+
+    def interrupted(cfg, run, *args, **kwargs):
+        seen.append(dict(run.status))
+        run.set_status("running", frames=4096, skills_done=1)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(curriculum, "train_scalar", interrupted)
+    run = tmp_path / "run"
+    args = ["train", "--goal", "collect_stone", "--preset", "smoke", "--out", str(run)]
+    assert runner.invoke(app, args).exit_code == 130
+    assert json.loads((run / "status.json").read_text())["state"] == "interrupted"
+    assert runner.invoke(app, ["resume", str(run)]).exit_code == 130
+    assert seen[1] == {"state": "running", "frames": 4096, "skills_done": 1}
+
+
+def test_a_resumed_baseline_says_running_before_its_first_checkpoint(tmp_path, monkeypatch):
+    import scalar.experiments.baseline as baseline
+
+    seen = []
+
+    def interrupted(runs, *args, **kwargs):
+        seen.append(dict(runs[0][1].status))
+        runs[0][1].set_status("interrupted", frames=2048, update=4)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(baseline, "train_baseline_seeds", interrupted)
+    run = tmp_path / "run"
+    args = ["baseline", "ppo-fc", "--preset", "smoke", "--out", str(run)]
+    assert runner.invoke(app, args).exit_code == 130
+    assert runner.invoke(app, ["resume", str(run)]).exit_code == 130
+    assert seen[1] == {"state": "running", "frames": 2048, "update": 4}

@@ -77,3 +77,19 @@ def _sigterm_as_interrupt() -> None:
 def _default_out(kind: str, env: str) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{kind}-{env}-{stamp}"
+
+
+def progress_of(run) -> dict:
+    """What status.json says about progress (frames, skills, budgets, wall time, curves,
+    compilations), kept when the state changes."""
+    try:
+        status = run.status
+    except Exception:  # noqa: BLE001 - an unreadable status has nothing to keep
+        return {}
+    return {k: v for k, v in status.items() if k not in ("state", "error")}
+
+
+def mark_running(run) -> None:
+    """A resumed run says so at once, not at its first checkpoint: until then its
+    status.json still read ``interrupted`` beside the process that owns it."""
+    run.set_status("running", **progress_of(run))

@@ -14,6 +14,8 @@ from scalar.cli.common import (
     _sigterm_as_interrupt,
     console,
     fail,
+    mark_running,
+    progress_of,
 )
 from scalar.cli.train_flags import llm_settings, scalar_config
 
@@ -23,16 +25,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
-
-def _progress_of(run) -> dict:
-    """What status.json says about progress (frames, skills, budgets, wall time, curves,
-    compilations), kept when the state changes."""
-    try:
-        status = run.status
-    except Exception:  # noqa: BLE001 - an unreadable status has nothing to keep
-        return {}
-    return {k: v for k, v in status.items() if k not in ("state", "error")}
 
 
 def _run_curriculum(cfg, run) -> None:
@@ -45,6 +37,7 @@ def _run_curriculum(cfg, run) -> None:
     from scalar.rl.skeleton import NonFiniteError
 
     jaxcache.enable()
+    mark_running(run)
     sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
     console.print(f"run directory: [bold]{run.path}[/]")
     _sigterm_as_interrupt()
@@ -52,14 +45,14 @@ def _run_curriculum(cfg, run) -> None:
         with CurriculumView(console) as view:
             library = train_scalar(cfg, run, sinks, view.update)
     except KeyboardInterrupt:
-        run.set_status("interrupted", **_progress_of(run))
+        run.set_status("interrupted", **progress_of(run))
         console.print(f"interrupted; resume with: scalar resume {run.path}")
         raise typer.Exit(130) from None
     except (CheckpointError, ValueError, NonFiniteError, LLMError) as err:  # bad library, NaN
-        run.set_status("failed", error=str(err).splitlines()[0], **_progress_of(run))
+        run.set_status("failed", error=str(err).splitlines()[0], **progress_of(run))
         fail(f"{run.path}: {str(err).splitlines()[0]}")
     except Exception as err:
-        run.set_status("failed", error=f"{type(err).__name__}: {err}", **_progress_of(run))
+        run.set_status("failed", error=f"{type(err).__name__}: {err}", **progress_of(run))
         raise
     finally:
         for sink in sinks:

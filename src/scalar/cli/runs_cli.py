@@ -24,6 +24,7 @@ from scalar.cli.common import (
     check_reset_reserve,
     console,
     fail,
+    mark_running,
     parse_recipes,
 )
 
@@ -205,6 +206,8 @@ def _run_baselines(runs, wandb: str | None = None, resume: bool = False, devices
     jaxcache.enable()
     sinks = []
     for cfg, run in runs:
+        if resume:
+            mark_running(run)
         seed_sinks = [JsonlSink(run), TensorBoardSink(run.path / "tb")]
         if wandb:
             seed_sinks.append(WandbSink(wandb, cfg.to_dict(), run.path))
