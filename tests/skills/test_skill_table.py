@@ -48,9 +48,11 @@ def random_states(registry, rng: np.random.Generator, batch: int) -> tuple[np.nd
     return z_prev, z
 
 
-def check_agreement(specs: list[SkillSpec], registry, seed: int, batch: int = 48) -> None:
+def check_agreement(
+    specs: list[SkillSpec], registry, seed: int, batch: int = 48, regain: bool = True
+) -> None:
     rng = np.random.default_rng(seed)
-    table = compile_skills(specs, registry, max_skills=K_MAX)
+    table = compile_skills(specs, registry, max_skills=K_MAX, health_regain=regain)
     z_prev, z = random_states(registry, rng, batch)
     ids = rng.integers(0, len(specs), batch).astype(np.int32)
     n = rng.integers(1, 10, batch).astype(np.int32)
@@ -58,16 +60,17 @@ def check_agreement(specs: list[SkillSpec], registry, seed: int, batch: int = 48
     for b in range(batch):
         spec = specs[ids[b]]
         assert bool(done[b]) == reference_done(spec, registry, z[b], int(n[b])), spec.skill_name
-        expected = reference_reward(spec, registry, z_prev[b], z[b], int(n[b]))
+        expected = reference_reward(spec, registry, z_prev[b], z[b], int(n[b]), regain)
         assert reward[b] == pytest.approx(expected, abs=1e-5), spec.skill_name
 
 
+@pytest.mark.parametrize("regain", [True, False], ids=["regain", "losses-only"])
 @pytest.mark.parametrize("env", ["classic", "craftax"])
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
-def test_bundled_specs_agree_with_reference(env: str, seed: int) -> None:
+def test_bundled_specs_agree_with_reference(env: str, regain: bool, seed: int) -> None:
     kb = load_bundled_kb(env)
-    check_agreement(list(kb.skills), get_registry(env), seed)
+    check_agreement(list(kb.skills), get_registry(env), seed, regain=regain)
 
 
 def _decimal(draw, top: int) -> str:
@@ -146,6 +149,13 @@ def test_hand_built_states() -> None:
     assert float(skill_reward(table, wood, unseen, seen, 5)) == 0.0  # coming into view is no reward
     hurt = _state(registry, wood=4, closest__TREE=3, intrinsic__health=7)
     assert float(skill_reward(table, wood, before, hurt, 5)) == pytest.approx(-0.2)
+    # a point regained pays back what losing it cost (Craftax's own health reward), so a
+    # death is never cheaper than recovering; a run made before it counted losses only
+    healed = _state(registry, wood=4, closest__TREE=3, intrinsic__health=8)
+    assert float(skill_reward(table, wood, hurt, healed, 5)) == pytest.approx(0.1)
+    old = compile_skills(kb.skills, registry, health_regain=False)
+    assert float(skill_reward(old, wood, hurt, healed, 5)) == 0.0
+    assert float(skill_reward(old, wood, before, hurt, 5)) == pytest.approx(-0.2)
     far = _state(registry, closest__CRAFTING_TABLE=4)
     near = _state(registry, closest__CRAFTING_TABLE=1)
     assert bool(skill_done(table, table_id, near, 1)) and not bool(

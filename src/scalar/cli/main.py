@@ -145,6 +145,12 @@ def train_cmd(
         "loses at most that much of a long skill (default: about every 819k frames; 0: at "
         "skill boundaries only).",
     ),
+    health_regain: bool = typer.Option(
+        True,
+        "--health-regain/--no-health-regain",
+        help="A point of health regained pays back what losing it cost, as in Craftax's "
+        "reward (off: losses only, how runs before it trained).",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -181,6 +187,7 @@ def train_cmd(
         reset_reserve,
         max_active,
         checkpoint_every,
+        health_regain,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

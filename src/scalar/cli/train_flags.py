@@ -32,6 +32,7 @@ def scalar_config(
     reset_reserve=4,
     max_active=None,
     checkpoint_every=None,
+    health_regain=True,
 ):
     """Check ``scalar train``'s flags and resolve them into a TrainRunConfig; every bad
     value stops with one line (``fail``) before anything is created."""
@@ -125,6 +126,7 @@ def scalar_config(
             eval_episodes=eval_episodes,
             ephemeral_substitution=ephemeral_substitution,
             checkpoint_every=checkpoint_every,
+            health_regain=health_regain,
         )
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:

@@ -3,7 +3,8 @@
 Termination and reward are data. Each skill row holds up to C conditions
 ``z[factor] op a*n + b`` (op one of GE, LE, EQ; OP_NONE pads), a sparse reward
 (progress of one factor, or the edge of the termination), an optional dense
-factor times a coefficient <= 0.01, a health-penalty coefficient and a survival
+factor times a coefficient <= 0.01, a health coefficient (a point of health lost costs
+it, a point regained pays it back) and a survival
 coefficient on the needs' net change (food, drink, energy). The
 table is padded to K rows with a ``valid`` mask, so adding, refining or
 reordering skills changes array *values*, never shapes: a jitted caller that
@@ -65,6 +66,7 @@ class SkillTable:
     dense_masked: jax.Array  # (K,) bool
     health_factor: jax.Array  # (K,) int32 index of intrinsic:health
     health_coef: jax.Array  # (K,) float32 reward lost per health point lost
+    health_gain_coef: jax.Array  # (K,) float32 reward per health point regained
     need_factors: jax.Array  # (len(SURVIVAL_NEEDS),) int32 indices of food, drink, energy
     survival_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward per point of each need
 
@@ -84,7 +86,11 @@ def _direction(registry: FactorRegistry, name: str) -> tuple[float, bool]:
 
 
 def _fill_row(
-    arrays: dict[str, np.ndarray], row: int, spec: SkillSpec, registry: FactorRegistry
+    arrays: dict[str, np.ndarray],
+    row: int,
+    spec: SkillSpec,
+    registry: FactorRegistry,
+    health_regain: bool = True,
 ) -> None:
     conditions = termination_of(spec)
     if len(conditions) > arrays["cond_op"].shape[1]:
@@ -109,6 +115,7 @@ def _fill_row(
             registry, reward.dense.factor
         )
     arrays["health_coef"][row] = reward.health_penalty
+    arrays["health_gain_coef"][row] = reward.health_penalty if health_regain else 0.0
     weighed = reward.weighed_needs()
     arrays["survival_coef"][row] = [reward.survival * (n in weighed) for n in NEED_NAMES]
     arrays["valid"][row] = True
@@ -119,8 +126,14 @@ def compile_skills(
     registry: FactorRegistry,
     max_skills: int = DEFAULT_MAX_SKILLS,
     max_conjuncts: int = MAX_CONJUNCTS,
+    health_regain: bool = True,
 ) -> SkillTable:
-    """Pack ``specs`` (skill id = position) into a SkillTable of K = ``max_skills`` rows."""
+    """Pack ``specs`` (skill id = position) into a SkillTable of K = ``max_skills`` rows.
+
+    ``health_regain``: each point of health regained pays back what losing it cost, as
+    Craftax's own reward and the authors' ``health_penalty`` do (negative on a loss,
+    positive on a regain). False: losses only, what runs made before it trained with.
+    """
     if len(specs) > max_skills:
         raise ValueError(f"{len(specs)} skills do not fit a table of {max_skills}")
     k, c = max_skills, max_conjuncts
@@ -140,11 +153,12 @@ def compile_skills(
         "dense_masked": np.zeros(k, bool),
         "health_factor": np.full(k, registry.index("intrinsic:health"), np.int32),
         "health_coef": np.zeros(k, np.float32),
+        "health_gain_coef": np.zeros(k, np.float32),
         "need_factors": np.array([registry.index(name) for name in SURVIVAL_NEEDS], np.int32),
         "survival_coef": np.zeros((k, len(SURVIVAL_NEEDS)), np.float32),
     }
     for row, spec in enumerate(specs):
-        _fill_row(arrays, row, spec, registry)
+        _fill_row(arrays, row, spec, registry, health_regain)
     return SkillTable(**{name: jnp.asarray(value) for name, value in arrays.items()})
 
 
@@ -192,8 +206,8 @@ def _progress(
 def skill_reward(
     table: SkillTable, skill_id: jax.Array, z_prev: jax.Array, z: jax.Array, n: jax.Array
 ) -> jax.Array:
-    """sparse + (sparse == 0) * dense - health_coef * health lost + survival_coef * the
-    needs' net change (0 for padding rows)."""
+    """sparse + (sparse == 0) * dense - health_coef * health lost + health_gain_coef *
+    health regained + survival_coef * the needs' net change (0 for padding rows)."""
     row, valid = _row(table, skill_id)
     edge = conditions_hold(table, row, z, n) & ~conditions_hold(table, row, z_prev, n)
     by_factor = _progress(
@@ -206,8 +220,11 @@ def skill_reward(
         z_prev, z, table.dense_factor[row], table.dense_sign[row], table.dense_masked[row]
     )
     health = table.health_factor[row]
-    lost = jnp.maximum(z_prev[health] - z[health], 0.0)
+    change = z[health] - z_prev[health]
     needs = z[table.need_factors] - z_prev[table.need_factors]  # (len(SURVIVAL_NEEDS),)
-    reward = sparse + (sparse == 0.0) * dense - table.health_coef[row] * lost
+    health_term = jnp.where(
+        change < 0, table.health_coef[row] * change, table.health_gain_coef[row] * change
+    )
+    reward = sparse + (sparse == 0.0) * dense + health_term
     reward = reward + jnp.dot(table.survival_coef[row], needs)
     return jnp.where(valid, reward, 0.0).astype(jnp.float32)

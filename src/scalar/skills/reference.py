@@ -43,10 +43,15 @@ def reference_progress(
 
 
 def reference_reward(
-    spec: SkillSpec, registry: FactorRegistry, z_prev: Sequence[float], z: Sequence[float], n: int
+    spec: SkillSpec,
+    registry: FactorRegistry,
+    z_prev: Sequence[float],
+    z: Sequence[float],
+    n: int,
+    health_regain: bool = True,
 ) -> float:
-    """sparse + (sparse == 0) * dense - health_penalty * health lost + survival * the
-    weighed needs' net change."""
+    """sparse + (sparse == 0) * dense + health_penalty * health's change (a loss only,
+    without ``health_regain``) + survival * the weighed needs' net change."""
     reward = reward_of(spec)
     if reward.sparse == TERMINATION_SPARSE:
         fired = reference_done(spec, registry, z, n) and not reference_done(
@@ -61,7 +66,9 @@ def reference_reward(
             registry, reward.dense.factor, z_prev, z
         )
     health = registry.index("intrinsic:health")
-    lost = max(z_prev[health] - z[health], 0.0)
+    change = z[health] - z_prev[health]
+    if change > 0 and not health_regain:
+        change = 0.0
     weighed = [f"intrinsic:{need}" for need in reward.weighed_needs()]
     needs = sum(z[registry.index(name)] - z_prev[registry.index(name)] for name in weighed)
-    return sparse + dense - reward.health_penalty * lost + reward.survival * needs
+    return sparse + dense + reward.health_penalty * change + reward.survival * needs

@@ -46,7 +46,8 @@ MAX_DENSE_COEFFICIENT = 0.01
 """Phase 3a: the dense shaping factor is scaled by a coefficient of at most 0.01."""
 
 DEFAULT_HEALTH_PENALTY = 0.1
-"""Reward subtracted per point of health lost, unless a skill sets its own."""
+"""Reward subtracted per point of health lost, and paid per point regained, unless a
+skill sets its own."""
 
 SurvivalNeed = Literal["food", "drink", "energy"]
 
@@ -125,7 +126,10 @@ class RewardSpec(_Spec):
     """A factor whose per-step progress is the sparse reward, or ``termination``."""
     dense: DenseReward | None = None
     health_penalty: float = Field(default=DEFAULT_HEALTH_PENALTY, ge=0, le=1, allow_inf_nan=False)
-    """Reward lost per point of ``intrinsic:health`` lost."""
+    """Reward lost per point of ``intrinsic:health`` lost, and paid per point regained (a
+    run's ``health_regain``, on by default): a death costs what health was left, and
+    recovering after a fight pays back what it cost, so living on is never worth less
+    than dying now."""
     survival: float = Field(default=0.0, ge=0, le=1, allow_inf_nan=False)
     """Reward per point of a weighed need gained in a step, less per point lost (the
     needs' net change): eating, drinking or sleeping pays at once, and the slow drain

@@ -63,7 +63,9 @@ def analyze_run(
     if not steps:
         raise ValueError(f"{run.path}: no trained skill in the goal plan")
     ids = skill_index(kb.skills)
-    table = compile_skills(kb.skills, env.registry, max_skills=cfg.scalar.max_skills)
+    table = compile_skills(
+        kb.skills, env.registry, max_skills=cfg.scalar.max_skills, health_regain=cfg.health_regain
+    )
     plan = PlanArrays.build([(ids[s.skill], s.n) for s in steps], cfg.scalar.max_plan)
     state = learner.init(jax.random.PRNGKey(seed), table, plan, reset_prob=0.0)
     state = state.replace(params=library.params)

@@ -112,7 +112,9 @@ def train_scalar(
     analysis = TrajectoryAnalysis(
         learner, analyst, registry, cfg.analysis, run, cfg.goal, merge_ephemeral=merge
     )
-    table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
+    table = compile_skills(
+        kb.skills, registry, max_skills=cfg.scalar.max_skills, health_regain=cfg.health_regain
+    )
     ids = skill_index(kb.skills)
     key = jax.random.PRNGKey(cfg.seed + len(library.records))
     first = PlanArrays.build([(0, 1)], cfg.scalar.max_plan)
@@ -306,7 +308,12 @@ def train_scalar(
                 params = learner.net.reset_expert(state.params, sub, ids[target.skill])
                 state = state.replace(params=params)
             library.kb = kb.model_dump(mode="json")
-            table = compile_skills(kb.skills, registry, max_skills=cfg.scalar.max_skills)
+            table = compile_skills(
+                kb.skills,
+                registry,
+                max_skills=cfg.scalar.max_skills,
+                health_regain=cfg.health_regain,
+            )
             save_library(lib_path, library)
             clear_progress(run.path)
             status("running")

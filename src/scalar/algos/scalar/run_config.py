@@ -59,6 +59,11 @@ class TrainRunConfig:
     itself; plans, Frontier Checkpointing and analysis follow. False: placements are
     steps of their own (the ablation, and runs made before this existed)."""
 
+    health_regain: bool = True
+    """A point of health regained pays what losing it cost (Craftax's own reward, and the
+    authors' ``health_penalty``). False: losses only, so that surviving with recurring
+    damage earns less than dying at once (runs made before this existed)."""
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["env"] = self.env.to_dict()
@@ -108,6 +113,8 @@ class TrainRunConfig:
             },
             # a config written before substitution existed trained without it
             ephemeral_substitution=bool(d.get("ephemeral_substitution", False)),
+            # and one written before health_regain existed trained on losses only
+            health_regain=bool(d.get("health_regain", False)),
         )
 
 
