@@ -391,3 +391,19 @@ def test_a_resumed_baseline_says_running_before_its_first_checkpoint(tmp_path, m
     assert runner.invoke(app, args).exit_code == 130
     assert runner.invoke(app, ["resume", str(run)]).exit_code == 130
     assert seen[1] == {"state": "running", "frames": 2048, "update": 4}
+
+
+def test_seeds_in_one_program_are_told_to_resume_from_their_seeds_directory(tmp_path, monkeypatch):
+    """Resuming one seed's directory would train it alone; the hint names the whole."""
+    import scalar.experiments.baseline as baseline
+
+    def interrupted(runs, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(baseline, "train_baseline_seeds", interrupted)
+    out = tmp_path / "seeds"
+    args = ["baseline", "ppo-fc", "--preset", "smoke", "--seeds", "2", "--vmap-seeds"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 130
+    hint = " ".join(result.output.split()).split("resume with: ")[1].split()
+    assert hint[:3] == ["scalar", "resume", str(out)]

@@ -222,7 +222,13 @@ def _run_baselines(runs, wandb: str | None = None, resume: bool = False, devices
         with progress:
             train_baseline_seeds(runs, sinks, progress.update, resume=resume, devices=devices)
     except KeyboardInterrupt:
-        console.print(f"interrupted; checkpoint saved; resume with: scalar resume {first.path}")
+        from scalar.experiments.seeds import is_seeds_dir
+
+        # seeds trained in one program resume together, from their seeds directory
+        whole = first.path.parent if len(runs) > 1 and is_seeds_dir(first.path.parent) else None
+        console.print(
+            f"interrupted; checkpoint saved; resume with: scalar resume {whole or first.path}"
+        )
         raise typer.Exit(130) from None
     except (CheckpointError, NonFiniteError, ValueError) as err:
         fail(f"{first.path}: {str(err).splitlines()[0]}")
