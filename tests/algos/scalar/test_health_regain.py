@@ -38,6 +38,8 @@ def test_the_flag_is_recorded_and_an_older_config_resumes_on_losses_only(tmp_pat
     cfg = place_table_run(1).to_dict()
     assert cfg["health_regain"] is True
     assert TrainRunConfig.from_dict(cfg).health_regain is True
+    with pytest.raises(ValueError, match="config.json: health_regain must be true or false"):
+        TrainRunConfig.from_dict(cfg | {"health_regain": "no"})
     del cfg["health_regain"]
     assert TrainRunConfig.from_dict(cfg).health_regain is False
     runner = CliRunner()

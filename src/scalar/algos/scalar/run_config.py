@@ -112,10 +112,18 @@ class TrainRunConfig:
                 if k in d
             },
             # a config written before substitution existed trained without it
-            ephemeral_substitution=bool(d.get("ephemeral_substitution", False)),
+            ephemeral_substitution=_flag(d, "ephemeral_substitution"),
             # and one written before health_regain existed trained on losses only
-            health_regain=bool(d.get("health_regain", False)),
+            health_regain=_flag(d, "health_regain"),
         )
+
+
+def _flag(d: dict, name: str) -> bool:
+    """A switch of config.json; absent (a config from before it existed): off."""
+    value = d.get(name, False)
+    if not isinstance(value, bool):
+        raise TypeError(f"{name} must be true or false, got {value!r}")
+    return value
 
 
 def load_run_kb(cfg: TrainRunConfig) -> KnowledgeBase:
