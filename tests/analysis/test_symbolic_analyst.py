@@ -253,7 +253,29 @@ def test_lava_deaths_propose_nothing_and_keep_the_spec():
     spec = KB.skill("Collect Diamond")
     runs = damage_deaths("Collect Diamond", {"iron_pickaxe": 1}, cause="lava")
     analyst = SymbolicAnalyst(REGISTRY)
-    assert analyst.review(spec, KB, evidence("Collect Diamond", runs, "failure")) is None
+    revision = analyst.review(spec, KB, evidence("Collect Diamond", runs, "failure"))
+    # unchanged, with what was found for analysis.jsonl
+    assert revision.spec == spec
+    assert revision.reasons == (
+        "dominant failure: death (lava) in 100% of 4 failures",
+        "nothing to add: no gain in the KB answers it",
+    )
+
+
+def test_deaths_split_over_causes_still_outweigh_executions_cut_short():
+    """Eat Plant at ~300 steps of 600: 3 dead of drink, 2 of food, 1 of zombies, 4 still
+    alive when the recording stopped. Most of them died, and most of those of drink:
+    not a timeout, as the 4 alone would have made it."""
+    spec = KB.skill("Eat Plant")
+    alive = [execution("Eat Plant", [], outcome="unfinished")] * 4
+    damage = [execution("Eat Plant", [], outcome="death", cause="health")]
+    fails = alive + died_of("drink", count=3) + died_of("food", count=2) + damage
+    assert dominant_cause(fails, None) == ("death (drink)", 3 / 10)
+    # more cut short than dead: a timeout, as before
+    assert dominant_cause(alive + died_of("drink", count=3), None) == ("timeout", 4 / 7)
+    revision = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Eat Plant", fails, "failure"))
+    assert revision.details["cause"] == "death (drink)"
+    assert reward_of(revision.spec).survival_needs == ("drink",)
 
 
 def test_failure_never_near_the_block_adds_a_pickaxe():

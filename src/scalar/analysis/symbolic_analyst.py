@@ -124,8 +124,10 @@ class SymbolicAnalyst:
             spec, requirements, spec.consumption, evidence, kb, self.registry
         )
         details = {"cause": cause, "share": share, "failures": len(fails), "proposed": wanted}
-        if revised == spec:
-            return None
+        if revised == spec:  # unchanged, and analysis.jsonl says what was found
+            held = ", ".join(repr(k) for k in wanted)
+            why = f"{held} already required" if wanted else "no gain in the KB answers it"
+            return Revision(spec, self.name, (header, f"nothing to add: {why}"), details)
         reasons = [header] + [f"added prerequisite {k!r}" for k in wanted] + notes
         return Revision(revised, self.name, tuple(reasons), details)
 
@@ -237,16 +239,22 @@ def failure_summary(fails: list[Execution], block: str | None, kb: KnowledgeBase
 
 
 def dominant_cause(fails: list[Execution], block: str | None) -> tuple[str, float]:
-    """The most common failure cause and its share of the failures."""
-    causes: Counter = Counter()
+    """The most common failure cause and its share of the failures, in two questions:
+    did most of them die, and then of what. Asked at once, deaths split over their
+    causes lose to the executions still running when the recording stopped: Eat Plant's
+    agents, dead of hunger, thirst, tiredness and zombies at ~300 steps of the plant's
+    600, read as a timeout (4 of 10) and got no answer."""
+    deaths = Counter(f"death ({e.death_cause})" for e in fails if e.outcome == "death")
+    others: Counter = Counter()
     for e in fails:
         if e.outcome == "death":
-            causes[f"death ({e.death_cause})"] += 1
-        elif block and e.nearest.get(block, UNSEEN_DISTANCE) >= UNSEEN_DISTANCE:
-            causes[f"never near {block.split(':')[1]}"] += 1
+            continue
+        if block and e.nearest.get(block, UNSEEN_DISTANCE) >= UNSEEN_DISTANCE:
+            others[f"never near {block.split(':')[1]}"] += 1
         else:
-            causes["timeout"] += 1
-    cause, count = causes.most_common(1)[0]
+            others["timeout"] += 1
+    pool = deaths if deaths.total() >= others.total() else others  # a death is an outcome
+    cause, count = pool.most_common(1)[0]
     return cause, count / len(fails)
 
 

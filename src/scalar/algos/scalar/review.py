@@ -247,7 +247,8 @@ class TrajectoryAnalysis:
     def _review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence, again=None):
         revision = self.analyst.review(spec, kb, evidence)
         if revision is None or revision.spec == spec:
-            # an unchanged spec may still come with the analyst's reasons (a survival need)
+            # an unchanged spec may still come with the analyst's reasons (a survival need
+            # already paid for, a failure cause nothing in the KB answers)
             self._log(spec, None, evidence, reasons=revision.reasons if revision else ())
             return None
         revision, held = self._steady(spec, kb, revision, again)
