@@ -242,8 +242,8 @@ def dominant_cause(fails: list[Execution], block: str | None) -> tuple[str, floa
     """The most common failure cause and its share of the failures, in two questions:
     did most of them die, and then of what. Asked at once, deaths split over their
     causes lose to the executions still running when the recording stopped: Eat Plant's
-    agents, dead of hunger, thirst, tiredness and zombies at ~300 steps of the plant's
-    600, read as a timeout (4 of 10) and got no answer."""
+    agents, dying of hunger, thirst, tiredness and zombies at ~300 steps of the plant's
+    600, would read as a timeout (say 4 of 10) and get no answer."""
     deaths = Counter(f"death ({e.death_cause})" for e in fails if e.outcome == "death")
     others: Counter = Counter()
     for e in fails:
