@@ -395,12 +395,17 @@ def summarize_records(records: list[dict], window: int = 5) -> dict:
 
 def _run_logged(cmd: list[str], log: Path, cwd: Path | None = None, env=None):
     """Run ``cmd`` with output teed into ``log``; returns (rc, wall seconds, output,
-    stats): the child's CPU seconds and the 1-minute load average before and after
-    (this machine is shared, so SPS is only comparable at similar loads)."""
+    stats): the child's CPU seconds, the 1-minute load average before and after, and the
+    shares of the machine's CPU the host stole or other processes used meanwhile (this
+    machine is shared, so SPS is only comparable when those are near zero)."""
     import resource
+
+    from scalar.experiments.cpu_meter import CpuMeter, disturbed_note
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     load0 = os.getloadavg()[0]
+    meter = CpuMeter()
+    mark = meter.start()
     t0 = time.perf_counter()
     with log.open("w") as f:
         f.write(f"$ {shlex.join(cmd)}\n")
@@ -410,6 +415,12 @@ def _run_logged(cmd: list[str], log: Path, cwd: Path | None = None, env=None):
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     stats = {"cpu_s": cpu, "loadavg_1m_before": load0, "loadavg_1m_after": os.getloadavg()[0]}
+    share = meter.stop(mark)
+    if share is not None:
+        stats["machine_cpu"] = share.to_dict()
+        note = disturbed_note([share], what="run")
+        if note:
+            print(f"{log.name}: {note}")
     return proc.returncode, wall, log.read_text(), stats
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -145,6 +146,12 @@ def print_bench(result, console: Console | None = None) -> None:
     for name, ratio in result.ratios.items():
         table.add_row(f"[italic]{name}[/]", f"{ratio:.3f}")
     console.print(table)
+    _print_cpu_note(console, result.cpu_note)
+
+
+def _print_cpu_note(console: Console, note: str | None) -> None:
+    if note:
+        console.print(f"[yellow]{escape(note)}[/]")
 
 
 class CurriculumView:
@@ -247,12 +254,21 @@ def print_scalar_bench(result: dict, console: Console | None = None) -> None:
     table.add_column("variant")
     table.add_column("frames/s", justify="right")
     table.add_column("÷ PPO-FC", justify="right")
+    table.add_column("median of rounds' ÷", justify="right")
     ppo = result["sps"]["ppo"]
-    table.add_row("ppo-fc", f"{ppo:,.0f}", "1.000")
+    per_round = result.get("median_ratio_per_round", {})
+    table.add_row("ppo-fc", f"{ppo:,.0f}", "1.000", "1.000")
     for k, sps in result["sps"].items():
         if k != "ppo":
-            table.add_row(f"scalar, {k} skills", f"{sps:,.0f}", f"{sps / ppo:.3f}")
+            r = per_round.get(f"scalar_{k}/ppo")
+            table.add_row(
+                f"scalar, {k} skills",
+                f"{sps:,.0f}",
+                f"{sps / ppo:.3f}",
+                "" if r is None else f"{r:.3f}",
+            )
     console.print(table)
+    _print_cpu_note(console, result.get("cpu_note"))
 
 
 def curriculum_eta(record: dict) -> str:

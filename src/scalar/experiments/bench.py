@@ -17,13 +17,14 @@ from __future__ import annotations
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
 
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.envs.vec import VecEnv, merge_resets
+from scalar.experiments.cpu_meter import CpuMeter, CpuShare, disturbed_note, summarize
 from scalar.rl.config import PPOConfig
 
 ENV_VARIANTS = ("raw", "raw_reset", "wrapped")
@@ -45,6 +46,14 @@ class BenchResult:
     hidden: int
     steps: int
     sps: dict[str, float]
+    rounds: dict[str, list[float]] = field(default_factory=dict)
+    """Each variant's rate in every timed round (``sps`` holds their medians)."""
+    cpu: list[CpuShare | None] = field(default_factory=list)
+    """What the rest of the machine did during each round (None: not measurable)."""
+
+    @property
+    def cpu_note(self) -> str | None:
+        return disturbed_note(self.cpu)
 
     @property
     def ratios(self) -> dict[str, float]:
@@ -67,6 +76,9 @@ class BenchResult:
             "steps_per_call": self.steps,
             "sps": self.sps,
             "ratios": self.ratios,
+            "rounds": self.rounds,
+            "cpu": summarize(self.cpu),
+            "cpu_note": self.cpu_note,
             "device": jax.devices()[0].device_kind,
         }
 
@@ -146,21 +158,39 @@ def run_bench(
 
         timed[name] = call_learner
 
-    for kind, fn in timed.items():
+    samples, cpu = timed_rounds(timed, rounds, log, warm_label="compiled")
+    sps = {k: statistics.median(v) for k, v in samples.items()}
+    return BenchResult(env_name, num_envs, hidden, steps, sps, samples, cpu)
+
+
+def timed_rounds(
+    timed: dict[str, Callable[[], int]],
+    rounds: int,
+    log: Callable[[str], None],
+    warm_label: str = "compiled/warmed",
+) -> tuple[dict[str, list[float]], list[CpuShare | None]]:
+    """Each callable (returning the frames it ran) once to compile and warm it, then
+    ``rounds`` interleaved rounds of all of them: their rates per round, and what the
+    rest of the machine took during each round."""
+    for name, fn in timed.items():
         t0 = time.perf_counter()
         fn()
-        log(f"compiled {kind} in {time.perf_counter() - t0:.1f}s")
-    samples: dict[str, list[float]] = {k: [] for k in timed}
+        log(f"{warm_label} {name} in {time.perf_counter() - t0:.1f}s")
+    meter = CpuMeter()
+    samples: dict[str, list[float]] = {n: [] for n in timed}
+    cpu: list[CpuShare | None] = []
     for r in range(rounds):
-        for kind, fn in timed.items():
+        mark = meter.start()
+        for name, fn in timed.items():
             t0 = time.perf_counter()
             frames = fn()
-            samples[kind].append(frames / (time.perf_counter() - t0))
-        log(
-            f"round {r + 1}/{rounds}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in samples.items())
-        )
-    sps = {k: statistics.median(v) for k, v in samples.items()}
-    return BenchResult(env_name, num_envs, hidden, steps, sps)
+            samples[name].append(frames / (time.perf_counter() - t0))
+        share = meter.stop(mark)
+        cpu.append(share)
+        busy = "" if share is None else f"  (stolen {share.steal:.0%}, others {share.others:.0%})"
+        rates = ", ".join(f"{n} {v[-1]:,.0f}" for n, v in samples.items())
+        log(f"round {r + 1}/{rounds}: {rates}{busy}")
+    return samples, cpu
 
 
 def _never_done_table(registry, count: int, max_skills: int):
@@ -222,21 +252,14 @@ def run_scalar_bench(
         jax.block_until_ready(metrics)
         return learner.derived.frames_per_update
 
-    names = ["ppo", *skill_counts]
-    for name in names:
-        t0 = time.perf_counter()
-        call(name)
-        log(f"compiled/warmed {name} in {time.perf_counter() - t0:.1f}s")
-    samples: dict = {n: [] for n in names}
-    for r in range(rounds):
-        for name in names:
-            t0 = time.perf_counter()
-            frames = call(name)
-            samples[name].append(frames / (time.perf_counter() - t0))
-        log(
-            f"round {r + 1}/{rounds}: " + ", ".join(f"{n} {v[-1]:,.0f}" for n, v in samples.items())
-        )
-    sps = {str(n): statistics.median(v) for n, v in samples.items()}
+    names = ["ppo", *(str(k) for k in skill_counts)]
+    timed = {name: (lambda name=name: call(name if name == "ppo" else int(name))) for name in names}
+    samples, cpu = timed_rounds(timed, rounds, log)
+    sps = {n: statistics.median(v) for n, v in samples.items()}
+    per_round = {
+        f"scalar_{k}/ppo": [a / b for a, b in zip(samples[str(k)], samples["ppo"], strict=True)]
+        for k in skill_counts
+    }
     return {
         "env": env_name,
         "num_envs": num_envs,
@@ -245,5 +268,10 @@ def run_scalar_bench(
         "compilations": {str(k): learners[k].trace_count for k in skill_counts},
         "sps": sps,
         "ratios": {f"scalar_{k}/ppo": sps[str(k)] / sps["ppo"] for k in skill_counts},
+        "ratio_per_round": per_round,
+        "median_ratio_per_round": {k: statistics.median(v) for k, v in per_round.items()},
+        "rounds": samples,
+        "cpu": summarize(cpu),
+        "cpu_note": disturbed_note(cpu),
         "device": jax.devices()[0].device_kind,
     }
