@@ -349,3 +349,48 @@ def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill)
     last = analyst.review(more.spec, KB, evidence(skill, died_of(third, skill), "failure"))
     assert reward_of(last.spec).survival_needs is None
     assert reward_of(last.spec).weighed_needs() == NEEDS
+
+
+def place_plant(planted: bool):
+    """A Place Plant success: it planted its sapling, or walked up to one planted before."""
+    plant = Change(4, "PLACE_PLANT", {"sapling": -1, "achievement:PLACE_PLANT": 1})
+    walk = Change(2, "DO", {"intrinsic:food": -1})  # no placing: the plant was there
+    return execution("Place Plant", [plant] if planted else [walk], {"sapling": 1})
+
+
+def test_a_success_found_ready_made_is_no_evidence_of_what_the_skill_costs():
+    """Found in runs/eat-plant-ne: one Place Plant success of 10 walked up to a sapling an
+    earlier skill had planted, and the smallest use (0) took the sapling out of Place
+    Plant's consumption, so the planner no longer spent a sapling on it."""
+    spec = KB.skill("Place Plant")  # bundled: 1 sapling
+    runs = [place_plant(True)] * 9 + [place_plant(False)]
+    analyst = SymbolicAnalyst(REGISTRY)
+    assert analyst.review(spec, KB, evidence("Place Plant", runs)) is None
+    # with an overestimate to correct, the count comes from the successes that planted,
+    # and the log says how many were found ready-made
+    two = parse_count_expr("lambda n: 2")
+    spec2 = spec.model_copy(
+        update={"requirements": {"sapling": two}, "consumption": {"sapling": two}}
+    )
+    revision = analyst.review(spec2, KB, evidence("Place Plant", runs))
+    assert str(revision.spec.consumption["sapling"]) == "lambda n: 1"
+    assert revision.details["found_not_made"] == 1
+    assert revision.details["successes"] == 9
+
+
+def test_only_ready_made_successes_give_no_revision():
+    spec = KB.skill("Place Plant")
+    found = [place_plant(False)] * 10
+    assert SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Place Plant", found)) is None
+
+
+def test_a_placing_action_that_did_nothing_is_not_the_skills_work():
+    """PLACE_TABLE pressed where nothing can be placed (only food ran down that step)."""
+    from scalar.analysis.attribution import Attribution
+
+    attribution = Attribution(KB, KB.skill("Place Table"))
+    idle = execution("Place Table", [Change(1, "PLACE_TABLE", {"intrinsic:food": -1})])
+    assert not attribution.made_here(idle)
+    assert attribution.made_here(place_table())
+    collect = Attribution(KB, KB.skill("Collect Wood"))  # no crafted gain: always its own
+    assert collect.made_here(execution("Collect Wood", []))

@@ -16,6 +16,12 @@ So each timestep with a change is attributed. It is another skill's when
 
 Otherwise it is the analysed skill's own. A decrease the KB cannot explain stays the
 skill's own, so nothing is hidden that no skill accounts for.
+
+The converse holds too: a skill whose gain is a crafting or placing achievement can
+succeed on another skill's work. Place Plant ends when a plant is next to the agent,
+so an agent that walks up to a sapling an earlier skill planted succeeds without
+planting one. Such a success is found, not made (:meth:`Attribution.made_here`): it
+says nothing of what planting costs, and the success analysis leaves it out.
 """
 
 from __future__ import annotations
@@ -49,6 +55,23 @@ class Attribution:
                 if key not in self.own:
                     self.gainers.setdefault(key, other.skill_name)
 
+    def made_here(self, execution: Execution) -> bool:
+        """Whether the execution did its skill's crafting or placing itself: some step's
+        action gave one of the skill's own ``achievement:MAKE_*``/``PLACE_*`` gains and
+        worked. Skills without such a gain (collecting, eating) always count."""
+        crafted = {
+            k
+            for k in self.own
+            if k.startswith("achievement:") and k.split(":", 1)[1].startswith(CRAFTING_PREFIXES)
+        }
+        if not crafted:
+            return True
+        for change in execution.changes:
+            products = action_products(change.action)
+            if crafted.intersection(products) and _worked(change, products):
+                return True
+        return False
+
     def owner(self, change: Change) -> str | None:
         """The other skill this change belongs to, or None for the analysed skill's own.
 
@@ -56,11 +79,7 @@ class Attribution:
         product (a PLACE_TABLE with nowhere to place, seen because food ran down on the
         same step, is nobody's work)."""
         products = action_products(change.action)
-        worked = any(
-            (d < 0 and not k.startswith("intrinsic:")) or (d > 0 and k in products)
-            for k, d in change.deltas.items()
-        )
-        if products and worked:
+        if products and _worked(change, products):
             if any(p in self.own for p in products):
                 return None
             for product in products:
@@ -94,6 +113,15 @@ class Attribution:
                     mine = out.setdefault(who, {})
                     mine[key] = mine.get(key, 0.0) - delta
         return out
+
+
+def _worked(change: Change, products: tuple[str, ...]) -> bool:
+    """The step's crafting or placing action did something: it used up an item or gave
+    its product (not only an intrinsic running down on the same step)."""
+    return any(
+        (d < 0 and not k.startswith("intrinsic:")) or (d > 0 and k in products)
+        for k, d in change.deltas.items()
+    )
 
 
 def absorbed_part(execution: Execution, attribution: Attribution, skill: str, n: int):

@@ -4,8 +4,9 @@ Success evidence: what each successful execution used up is the sum of every
 decrease of an item during it, so an item collected mid-skill and spent counts too
 (the paper's point against reading only endpoints). A decrease that another skill's
 work explains (a table placed on the way) is that skill's, not this one's
-(:mod:`scalar.analysis.attribution`). The smallest amount any success
-used is what the skill needs: consumption is set to it and a consumable requirement
+(:mod:`scalar.analysis.attribution`), and a success found ready-made (a Place
+Plant that walked up to a plant already planted) is no evidence of what the skill
+costs. The smallest amount any other success used is what the skill needs: consumption is set to it and a consumable requirement
 to at least it, in the shape (per-n or fixed) of the old expression. Durable
 requirements stay unless a success proves them unneeded (:func:`apply_rules`).
 
@@ -73,7 +74,9 @@ class SymbolicAnalyst:
 
     # -- success -----------------------------------------------------------------------
     def success(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence) -> Revision | None:
-        wins = [e for e in evidence.executions if e.success]
+        attribution = Attribution(kb, spec)
+        successes = [e for e in evidence.executions if e.success]
+        wins = [e for e in successes if attribution.made_here(e)]  # not found ready-made
         if len(wins) < self.min_successes:
             return None
         n = evidence.n
@@ -83,7 +86,6 @@ class SymbolicAnalyst:
             if not is_durable(self.registry, f.name)
         }
         watched = (consumables - set(spec.gain)) | (set(spec.consumption) & consumables)
-        attribution = Attribution(kb, spec)
         own = [attribution.consumed(e, watched) for e in wins]
         used = {key: min(c.get(key, 0.0) for c in own) for key in watched}
         consumption = {
@@ -101,6 +103,8 @@ class SymbolicAnalyst:
         reasons = _count_changes(spec, revised) + notes
         observed = {k: [c.get(k, 0.0) for c in own] for k in sorted(used)}
         details = {"successes": len(wins), "consumed_per_success": observed}
+        if len(wins) < len(successes):
+            details["found_not_made"] = len(successes) - len(wins)
         incidental = _incidental(attribution, wins, watched)
         if incidental:
             details["attributed_to_other_skills"] = incidental
