@@ -54,21 +54,22 @@ class Attribution:
             for key in other.gain:
                 if key not in self.own:
                     self.gainers.setdefault(key, other.skill_name)
+        self.crafted = {
+            k
+            for k in self.own
+            if k.startswith("achievement:") and k.split(":", 1)[1].startswith(CRAFTING_PREFIXES)
+        }
+        """The skill's own gains that a crafting or placing action gives."""
 
     def made_here(self, execution: Execution) -> bool:
         """Whether the execution did its skill's crafting or placing itself: some step's
         action gave one of the skill's own ``achievement:MAKE_*``/``PLACE_*`` gains and
         worked. Skills without such a gain (collecting, eating) always count."""
-        crafted = {
-            k
-            for k in self.own
-            if k.startswith("achievement:") and k.split(":", 1)[1].startswith(CRAFTING_PREFIXES)
-        }
-        if not crafted:
+        if not self.crafted:
             return True
         for change in execution.changes:
             products = action_products(change.action)
-            if crafted.intersection(products) and _worked(change, products):
+            if self.crafted.intersection(products) and _worked(change, products):
                 return True
         return False
 

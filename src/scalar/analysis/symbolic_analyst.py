@@ -6,8 +6,9 @@ decrease of an item during it, so an item collected mid-skill and spent counts t
 work explains (a table placed on the way) is that skill's, not this one's
 (:mod:`scalar.analysis.attribution`), and a success found ready-made (a Place
 Plant that walked up to a plant already planted) is no evidence of what the skill
-costs. The smallest amount any other success used is what the skill needs: consumption is set to it and a consumable requirement
-to at least it, in the shape (per-n or fixed) of the old expression. Durable
+costs. The smallest amount any other success used is what the skill needs:
+consumption is set to it and a consumable requirement to at least it, in the shape
+(per-n or fixed) of the old expression. Durable
 requirements stay unless a success proves them unneeded (:func:`apply_rules`).
 
 Failure evidence: the dominant cause (death on lava, from an intrinsic or by damage,
