@@ -64,7 +64,15 @@ def test_sigkill_mid_skill_then_resume_keeps_trained_skills(tmp_path, backbone):
     progress = run / "progress" / "meta.json"
 
     def in_second_skill() -> bool:  # its mid-skill checkpoint is written
-        return bool(_records(run)) and progress.is_file() and "Make" in progress.read_text()
+        # the checkpoint's own skill, not its text: the KB it carries names every skill,
+        # so the first skill's checkpoint (still there while the library is saved) matched
+        try:
+            return (
+                bool(_records(run))
+                and json.loads(progress.read_text())["skill"] == "Make Wood Pickaxe"
+            )
+        except (OSError, ValueError, KeyError):
+            return False
 
     while not in_second_skill() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
