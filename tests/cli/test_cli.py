@@ -407,3 +407,23 @@ def test_seeds_in_one_program_are_told_to_resume_from_their_seeds_directory(tmp_
     assert result.exit_code == 130
     hint = " ".join(result.output.split()).split("resume with: ")[1].split()
     assert hint[:3] == ["scalar", "resume", str(out)]
+
+
+def test_a_resumed_runs_eta_is_the_rate_since_it_started_not_its_earlier_frames():
+    """A resumed baseline reports 600k of 1M frames at once; its ETA must come from what
+    this process trains (60k frames in 60 s: 340k left is 5m40s), not from 600k in the
+    first seconds (which read as minutes left for hours of work)."""
+    import io
+
+    from rich.console import Console
+
+    from scalar.cli.progress import PlainLines
+
+    now = [100.0]
+    lines = PlainLines(Console(file=io.StringIO()), clock=lambda: now[0])
+    now[0] += 30.0  # compiling
+    assert lines.eta(600_000, 1_000_000) == "?"  # the first report: no rate yet
+    now[0] += 60.0
+    assert lines.eta(660_000, 1_000_000) == "5m40s"
+    now[0] += 60.0
+    assert lines.eta(660_000 + 60_000 * 6, 1_000_000) == "0m00s"  # past the total: none left

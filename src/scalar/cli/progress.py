@@ -29,12 +29,13 @@ class PlainLines:
     """Progress as plain lines, at most one per ``every`` seconds: what a log file, a pipe
     or a cluster job's output gets instead of a live bar (which would be cut into columns)."""
 
-    def __init__(self, console: Console, every: float = 15.0):
-        self.console, self.every, self.last = console, every, 0.0
-        self.start = time.monotonic()
+    def __init__(self, console: Console, every: float = 15.0, clock=time.monotonic):
+        self.console, self.every, self.last, self.clock = console, every, 0.0, clock
+        self.start = clock()
+        self.since: tuple[float, float] | None = None  # (time, done) of the first report
 
     def line(self, text: str, force: bool = False) -> None:
-        now = time.monotonic()
+        now = self.clock()
         if force or now - self.last >= self.every:
             self.last = now
             self.console.print(
@@ -42,10 +43,17 @@ class PlainLines:
             )
 
     def eta(self, done: float, total: float) -> str:
-        elapsed = time.monotonic() - self.start
-        if done <= 0:
+        """Time left at the rate of this process since its first report: a resumed run's
+        ``done`` counts frames trained before it started, and the first report comes
+        after compiling, so neither enters the rate."""
+        now = self.clock()
+        if self.since is None:
+            self.since = (now, done)
             return "?"
-        return _duration(elapsed * (total - done) / done)
+        elapsed, gained = now - self.since[0], done - self.since[1]
+        if gained <= 0 or elapsed <= 0:
+            return "?"
+        return _duration(elapsed * max(total - done, 0) / gained)
 
 
 class TrainProgress:
@@ -68,6 +76,7 @@ class TrainProgress:
             transient=False,
         )
         self.task = self.progress.add_task("train", total=total_frames, sps=0.0, info="compiling…")
+        self.started = False
 
     def __enter__(self) -> TrainProgress:
         if self.plain is None:
@@ -93,6 +102,11 @@ class TrainProgress:
                 force=frames >= self.total,
             )
             return
+        if not self.started:
+            # the live bar's ETA is rich's speed over recent updates: start it at the
+            # first report, not at 0, or a resumed run's earlier frames read as speed
+            self.started = True
+            self.progress.reset(self.task, completed=record["frames"])
         self.progress.update(
             self.task, completed=record["frames"], sps=record.get("sps", 0.0), info=info
         )
