@@ -325,7 +325,11 @@ def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill)
     before, after = reward_of(spec), reward_of(revision.spec)
     assert before.survival == 0.0 and after.survival == SURVIVAL_SHAPING
     assert after.survival_needs == (need,) and after.weighed_needs() == (need,)
-    unshaped = after.model_copy(update={"survival": 0.0, "survival_needs": None})
+    # restoring pays, the drain is not charged (charged, it taught Eat Plant to sleep)
+    assert after.survival_drain == 0.0 and after.drain() == 0.0
+    unshaped = after.model_copy(
+        update={"survival": 0.0, "survival_needs": None, "survival_drain": None}
+    )
     assert unshaped == before  # nothing else changed
     # what RUN_DIR/specs, scalar history and the report show
     assert spec_diff(spec, revision.spec) == {"reward": {"survival": ["0", f"0.1 {need}"]}}
@@ -333,6 +337,7 @@ def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill)
     assert revision.reasons[0] == f"dominant failure: death ({need}) in 100% of 4 failures"
     assert "once-per-episode" in revision.reasons[1]
     assert revision.reasons[2].startswith(f"reward.survival 0 -> 0.1 {need}")
+    assert "drained" not in revision.reasons[2]
     # reviewed again with the shaping on: unchanged, and it says why
     again = analyst.review(revision.spec, KB, evidence(skill, died_of(need, skill), "failure"))
     assert again is not None and again.spec == revision.spec
@@ -343,6 +348,7 @@ def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill)
     assert more is not None and more.spec != revision.spec
     weighed = reward_of(more.spec).weighed_needs()
     assert set(weighed) == {need, other} and list(weighed) == sorted(weighed, key=NEEDS.index)
+    assert reward_of(more.spec).drain() == 0.0
     assert reward_of(more.spec).survival == SURVIVAL_SHAPING
     # all three named: stored as the default (absent), which weighs every need
     third = next(n for n in ("food", "drink", "energy") if n not in (need, other))

@@ -14,7 +14,7 @@ from pydantic import ValidationError
 from scalar.skills import SkillSpec, load_bundled_kb
 from scalar.skills.compile import compile_skills, skill_done, skill_reward
 from scalar.skills.reference import reference_done, reference_reward
-from scalar.skills.schema import RewardSpec, reward_of
+from scalar.skills.schema import RewardSpec, reward_of, survival_text
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 K_MAX = 40
@@ -100,6 +100,9 @@ def synthetic_specs(draw) -> list[SkillSpec]:
         needs = draw(st.sampled_from([None, ["drink"], ["food", "energy"], ["energy", "drink"]]))
         if needs is not None:
             reward["survival_needs"] = needs
+        drain = draw(st.sampled_from([None, 0.0, 0.05]))
+        if drain is not None:
+            reward["survival_drain"] = drain
         if draw(st.booleans()):
             reward["dense"] = {
                 "factor": draw(st.sampled_from(distances + counts)),
@@ -168,9 +171,9 @@ def test_hand_built_states() -> None:
 
 
 def test_survival_pays_for_the_weighed_needs_net_change() -> None:
-    """reward.survival: + per point of a weighed need gained, - per point lost (all three
-    when survival_needs is absent); health is the health penalty's, and a skill without
-    survival ignores the needs."""
+    """reward.survival without survival_drain: + per point of a weighed need gained, - per
+    point lost (all three when survival_needs is absent); health is the health penalty's,
+    and a skill without survival ignores the needs."""
     registry = get_registry("classic")
     kb = load_bundled_kb("classic")
     plant = kb.skill("Eat Plant")
@@ -201,6 +204,38 @@ def test_survival_pays_for_the_weighed_needs_net_change() -> None:
             expected = 0.1 * net - 0.1 * health
             assert float(skill_reward(table, row, before, z, 1)) == pytest.approx(expected)
             assert reference_reward(spec, registry, before, z, 1) == pytest.approx(expected)
+
+
+def test_survival_drain_sets_what_a_drained_point_costs() -> None:
+    """survival_drain 0 (what failure analysis writes) pays for restoring only: a point
+    drained costs nothing, so sleeping to slow the drain earns nothing; 0.05 charges
+    half. Restoring pays reward.survival either way."""
+    registry = get_registry("classic")
+    plant = load_bundled_kb("classic").skill("Eat Plant")
+
+    def shaped(drain):
+        update = {"survival": 0.1, "survival_needs": ("food", "drink"), "survival_drain": drain}
+        return plant.model_copy(update={"reward": reward_of(plant).model_copy(update=update)})
+
+    specs = [shaped(0.0), shaped(0.05), shaped(None)]
+    table = compile_skills(specs, registry)
+    full = dict(intrinsic__food=5, intrinsic__drink=5, intrinsic__energy=5)
+    before = _state(registry, **full)
+    mixed = _state(registry, **{**full, "intrinsic__drink": 7, "intrinsic__food": 4})
+    cases = (  # z, reward per spec (drain 0, 0.05, absent)
+        (_state(registry, **{**full, "intrinsic__food": 3}), (0.0, -0.1, -0.2)),
+        (mixed, (0.2, 0.15, 0.1)),  # 2 drink restored, 1 food drained
+        (_state(registry, **{**full, "intrinsic__energy": 2}), (0.0, 0.0, 0.0)),  # not weighed
+    )
+    for z, rewards in cases:
+        for row, (spec, expected) in enumerate(zip(specs, rewards, strict=True)):
+            assert float(skill_reward(table, row, before, z, 1)) == pytest.approx(expected)
+            assert reference_reward(spec, registry, before, z, 1) == pytest.approx(expected)
+    assert [survival_text(reward_of(s)) for s in specs] == [
+        "0.1 food+drink",
+        "0.1-0.05 food+drink",
+        "0.1-0.1 food+drink",
+    ]
 
 
 def test_survival_needs_are_validated() -> None:

@@ -21,12 +21,13 @@ that fire once per episode, so as a prerequisite one is met by a drink taken hou
 before, and run at the end of a long chain it starts where the agent already dries
 out. Staying alive is learnt within the skill. What the analysis changes instead is
 the skill's reward: ``reward.survival`` (SURVIVAL_SHAPING) pays each point of the need
-the agents died of restored and charges each point drained, so that drinking (say) is
-rewarded when it happens rather than hundreds of steps later, when the skill's own
-success (a plant that ripens after 600 steps) depends on it. The skill restarts with
-it. Each later review that finds another need behind the deaths adds that need. All
-three at once would pay for every nap: measured on Eat Plant, agents then slept
-whenever a point of energy was to be had, and zombies killed them asleep.
+the agents died of restored, so that drinking (say) is rewarded when it happens rather
+than hundreds of steps later, when the skill's own success (a plant that ripens after
+600 steps) depends on it. The drain is not charged (``survival_drain`` 0): charged, it
+taught Eat Plant's agents to sleep, since food drains more slowly asleep. The skill
+restarts with it. Each later review that finds another need behind the deaths adds
+that need. All three at once would pay for every nap: measured on Eat Plant, agents
+then slept whenever a point of energy was to be had, and zombies killed them asleep.
 """
 
 from __future__ import annotations
@@ -187,10 +188,9 @@ def survival_revision(
     if revised == spec:
         note = f"reward.survival already pays for {need} ({before}): the skill trains on"
         return Revision(spec, analyst, (header, SURVIVAL_NOTE, note), details)
-    change = (
-        f"reward.survival {before} -> {after}: each point of {need} restored pays, "
-        "each point drained costs"
-    )
+    change = f"reward.survival {before} -> {after}: each point of {need} restored pays"
+    if reward_of(revised).drain():  # a skill shaped before survival_drain existed
+        change += ", each point drained costs"
     return Revision(revised, analyst, (header, SURVIVAL_NOTE, change), details)
 
 

@@ -4,8 +4,8 @@ Termination and reward are data. Each skill row holds up to C conditions
 ``z[factor] op a*n + b`` (op one of GE, LE, EQ; OP_NONE pads), a sparse reward
 (progress of one factor, or the edge of the termination), an optional dense
 factor times a coefficient <= 0.01, a health coefficient (a point of health lost costs
-it, a point regained pays it back) and a survival
-coefficient on the needs' net change (food, drink, energy). The
+it, a point regained pays it back) and survival
+coefficients on the needs restored and drained (food, drink, energy). The
 table is padded to K rows with a ``valid`` mask, so adding, refining or
 reordering skills changes array *values*, never shapes: a jitted caller that
 takes the table as an argument compiles once.
@@ -68,7 +68,8 @@ class SkillTable:
     health_coef: jax.Array  # (K,) float32 reward lost per health point lost
     health_gain_coef: jax.Array  # (K,) float32 reward per health point regained
     need_factors: jax.Array  # (len(SURVIVAL_NEEDS),) int32 indices of food, drink, energy
-    survival_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward per point of each need
+    survival_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward per point restored
+    drain_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward lost per point drained
 
     @property
     def max_skills(self) -> int:
@@ -118,6 +119,7 @@ def _fill_row(
     arrays["health_gain_coef"][row] = reward.health_penalty if health_regain else 0.0
     weighed = reward.weighed_needs()
     arrays["survival_coef"][row] = [reward.survival * (n in weighed) for n in NEED_NAMES]
+    arrays["drain_coef"][row] = [reward.drain() * (n in weighed) for n in NEED_NAMES]
     arrays["valid"][row] = True
 
 
@@ -156,6 +158,7 @@ def compile_skills(
         "health_gain_coef": np.zeros(k, np.float32),
         "need_factors": np.array([registry.index(name) for name in SURVIVAL_NEEDS], np.int32),
         "survival_coef": np.zeros((k, len(SURVIVAL_NEEDS)), np.float32),
+        "drain_coef": np.zeros((k, len(SURVIVAL_NEEDS)), np.float32),
     }
     for row, spec in enumerate(specs):
         _fill_row(arrays, row, spec, registry, health_regain)
@@ -207,7 +210,8 @@ def skill_reward(
     table: SkillTable, skill_id: jax.Array, z_prev: jax.Array, z: jax.Array, n: jax.Array
 ) -> jax.Array:
     """sparse + (sparse == 0) * dense - health_coef * health lost + health_gain_coef *
-    health regained + survival_coef * the needs' net change (0 for padding rows)."""
+    health regained + survival_coef * the needs restored - drain_coef * the needs drained
+    (0 for padding rows)."""
     row, valid = _row(table, skill_id)
     edge = conditions_hold(table, row, z, n) & ~conditions_hold(table, row, z_prev, n)
     by_factor = _progress(
@@ -226,5 +230,7 @@ def skill_reward(
         change < 0, table.health_coef[row] * change, table.health_gain_coef[row] * change
     )
     reward = sparse + (sparse == 0.0) * dense + health_term
-    reward = reward + jnp.dot(table.survival_coef[row], needs)
+    restored, drained = jnp.maximum(needs, 0.0), jnp.minimum(needs, 0.0)
+    reward = reward + jnp.dot(table.survival_coef[row], restored)
+    reward = reward + jnp.dot(table.drain_coef[row], drained)
     return jnp.where(valid, reward, 0.0).astype(jnp.float32)

@@ -51,7 +51,8 @@ def reference_reward(
     health_regain: bool = True,
 ) -> float:
     """sparse + (sparse == 0) * dense + health_penalty * health's change (a loss only,
-    without ``health_regain``) + survival * the weighed needs' net change."""
+    without ``health_regain``) + survival * the weighed needs restored - the drain's
+    coefficient * the weighed needs drained."""
     reward = reward_of(spec)
     if reward.sparse == TERMINATION_SPARSE:
         fired = reference_done(spec, registry, z, n) and not reference_done(
@@ -70,5 +71,7 @@ def reference_reward(
     if change > 0 and not health_regain:
         change = 0.0
     weighed = [f"intrinsic:{need}" for need in reward.weighed_needs()]
-    needs = sum(z[registry.index(name)] - z_prev[registry.index(name)] for name in weighed)
-    return sparse + dense + reward.health_penalty * change + reward.survival * needs
+    changes = [z[registry.index(name)] - z_prev[registry.index(name)] for name in weighed]
+    needs = reward.survival * sum(max(c, 0.0) for c in changes)
+    needs += reward.drain() * sum(min(c, 0.0) for c in changes)
+    return sparse + dense + reward.health_penalty * change + needs

@@ -120,7 +120,7 @@ class DenseReward(_Spec):
 
 class RewardSpec(_Spec):
     """Reward as data: sparse progress + (sparse == 0) * dense - health penalty
-    + survival * the needs' net change."""
+    + survival * the needs restored - survival_drain * the needs drained."""
 
     sparse: FactorName
     """A factor whose per-step progress is the sparse reward, or ``termination``."""
@@ -131,10 +131,14 @@ class RewardSpec(_Spec):
     recovering after a fight pays back what it cost, so living on is never worth less
     than dying now."""
     survival: float = Field(default=0.0, ge=0, le=1, allow_inf_nan=False)
-    """Reward per point of a weighed need gained in a step, less per point lost (the
-    needs' net change): eating, drinking or sleeping pays at once, and the slow drain
-    costs as it happens. 0, the default, leaves the needs out; failure analysis sets
+    """Reward per point of a weighed need restored in a step: eating, drinking or
+    sleeping pays at once. 0, the default, leaves the needs out; failure analysis sets
     SURVIVAL_SHAPING when the skill's agents die of a need."""
+    survival_drain: float | None = Field(default=None, ge=0, le=1, allow_inf_nan=False)
+    """Reward lost per point of a weighed need drained. None (absent): ``survival``, so
+    the term is the needs' net change; failure analysis writes 0, paying for restoring
+    only. Charging the drain taught Eat Plant's agents to sleep (food drains more
+    slowly asleep) where zombies killed them."""
     survival_needs: tuple[SurvivalNeed, ...] | None = Field(default=None, min_length=1)
     """Which needs ``survival`` weighs; None (absent): all three. Failure analysis names
     the need its agents died of, one more per review: paying for every need at once
@@ -147,6 +151,10 @@ class RewardSpec(_Spec):
         if value is not None and len(set(value)) != len(value):
             raise ValueError("survival_needs names a need twice")
         return value
+
+    def drain(self) -> float:
+        """What a point drained costs: ``survival_drain``, or ``survival`` when absent."""
+        return self.survival if self.survival_drain is None else self.survival_drain
 
     def weighed_needs(self) -> tuple[str, ...]:
         """The needs ``survival`` weighs, in NEED_NAMES order."""
@@ -253,15 +261,21 @@ def shaped_for_survival(spec: SkillSpec, need: str | None = None) -> SkillSpec:
     else:
         needs = tuple(n for n in NEED_NAMES if n in (*reward.weighed_needs(), need))
     needs = None if needs == NEED_NAMES else needs
-    update = {"survival": max(reward.survival, SURVIVAL_SHAPING), "survival_needs": needs}
+    update = {
+        "survival": max(reward.survival, SURVIVAL_SHAPING),
+        "survival_needs": needs,
+        "survival_drain": 0.0 if reward.survival < SURVIVAL_SHAPING else reward.survival_drain,
+    }
     return spec.model_copy(update={"reward": reward.model_copy(update=update)})
 
 
 def survival_text(reward: RewardSpec) -> str:
-    """``reward``'s survival term in one token: ``0``, ``0.1`` (all needs), ``0.1 drink``."""
-    if reward.survival == 0 or reward.survival_needs is None:
-        return f"{reward.survival:g}"
-    return f"{reward.survival:g} {'+'.join(reward.weighed_needs())}"
+    """``reward``'s survival term in one token: ``0``, ``0.1`` (all needs), ``0.1 drink``,
+    with ``-0.1`` after it when the drain is charged (``0.1-0.1 food``: net change)."""
+    if reward.survival == 0 and reward.drain() == 0:
+        return "0"
+    text = f"{reward.survival:g}" + (f"-{reward.drain():g}" if reward.drain() else "")
+    return text if reward.survival_needs is None else f"{text} {'+'.join(reward.weighed_needs())}"
 
 
 def skill_json_schema(factor_names: list[str] | None = None) -> dict[str, Any]:
