@@ -73,3 +73,21 @@ def test_a_death_on_lava_is_lava_whatever_the_needs():
     assert _failure(dead | {"intrinsic:drink": 0.0}, {"closest:LAVA": 1.0}) == ("death", "drink")
     assert _failure(dead, {}) == ("death", "health")
     assert _failure(dead | {"intrinsic:health": 3.0}, on_lava) == ("timeout", None)
+
+
+def test_agents_still_waiting_at_the_end_are_failures_only_past_the_threshold():
+    """A ~250-step chain: three envs die at step 311 and run 200 steps more to the
+    recording's end; one dies at step 450. At the old threshold (half a 256-step round)
+    the three still running are failures and nearly match the deaths; at the chain's
+    episode length (what TrajectoryAnalysis.unfinished_after gives) they have not
+    failed yet, and the evidence is the four deaths."""
+    from collections import Counter
+
+    t = trace(horizon=512, envs=4)
+    for t_end, envs in ((311, slice(1, 4)), (450, 0)):
+        t["z_next"][t_end, envs, HEALTH] = 0
+        t["done"][t_end, envs] = True
+    steps = [("Eat Plant", 1)]
+    for after, outcomes in ((251, {"death": 4}), (128, {"death": 4, "unfinished": 3})):
+        out = extract(t, REGISTRY, steps, unfinished_after=after)[0]
+        assert Counter(e.outcome for e in out) == outcomes

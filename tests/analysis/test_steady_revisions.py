@@ -193,6 +193,21 @@ def test_the_recording_window_is_sized_by_the_chains_episodes(tmp_path):
     assert ta.rounds == 16  # bounded by max_record_steps (4096)
 
 
+def test_an_agent_alive_at_the_chains_episode_length_has_not_failed_yet(tmp_path):
+    """An execution still running when the recording ends is a failure ("unfinished")
+    only after the chain's mean episode length (Eat Plant: alive after 128 steps of a
+    600-step wait read as a timeout), never less than half a round, and within half
+    the window so that one can be seen."""
+    ta = analysis(tmp_path, Scripted(None), record_steps=256, max_rounds=4)
+    assert ta.unfinished_after == 128  # length not known yet
+    ta.episode_length = 250.4
+    assert (ta.rounds, ta.unfinished_after) == (2, 251)
+    ta.episode_length = 60.0
+    assert (ta.rounds, ta.unfinished_after) == (1, 128)
+    ta.episode_length = 1e6
+    assert (ta.rounds, ta.unfinished_after) == (16, 2048)
+
+
 def test_a_folded_table_is_reviewed_from_the_skill_that_placed_it(tmp_path, monkeypatch):
     """Ephemeral substitution: no Place Table step is ever recorded, yet its count is
     corrected (table_3_wood) from the table each Make Wood Pickaxe success placed, and

@@ -114,6 +114,20 @@ class TrajectoryAnalysis:
         window = min(cfg.window_episodes * self.episode_length, cfg.max_record_steps)
         return max(1, math.ceil(window / cfg.record_steps))
 
+    @property
+    def unfinished_after(self) -> int:
+        """Steps an execution must have run, still going when the recording ends, to be
+        kept as an ``unfinished`` failure: half a round, or the chain's mean episode
+        length when that is longer (within half the window). An agent alive at the
+        chain's typical length has not failed yet: Eat Plant's, waiting 600 steps for
+        its plant in ~250-step episodes, were counted at 128 steps, and such "timeouts"
+        outnumbered the deaths that said what they lacked in four reviews of five."""
+        floor = self.cfg.record_steps // 2
+        if not self.episode_length:
+            return floor
+        window = self.rounds * self.cfg.record_steps
+        return max(floor, min(math.ceil(self.episode_length), window // 2))
+
     def record(self, state, steps, success: bool, salt: int = 0) -> dict[int, list[Execution]]:
         """Executions per plan step, recorded until the target has K of the wanted kind.
 
@@ -127,7 +141,7 @@ class TrajectoryAnalysis:
             key = jax.random.fold_in(state.key, 7919 + 1009 * salt + round_)
             carry, trace = self._record(state, carry, key, jnp.bool_(round_ == 0))
             traces.append(jax.device_get(trace))
-            unfinished = None if success else self.cfg.record_steps // 2
+            unfinished = None if success else self.unfinished_after
             found = extract(
                 concat(traces), self.registry, pairs, limit=self.cfg.k, unfinished_after=unfinished
             )
