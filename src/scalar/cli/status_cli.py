@@ -122,7 +122,8 @@ def print_status(s: dict, console: Console) -> None:
                 f"{r.get('target_frame_fraction') or 0:.0%}",
                 f"{r.get('success_rate') or 0:.1%}",
                 ("yes" if r.get("graduated") else "no") + retrained,
-                str(r.get("restarts") or 0),
+                str(r.get("restarts") or 0)
+                + (f" (+{r['reshapes']} reward)" if r.get("reshapes") else ""),
             )
         console.print(table)
         rest = (s["frames"] or 0) - sum(r.get("frames") or 0 for r in s["skills"])

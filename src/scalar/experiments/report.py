@@ -139,11 +139,20 @@ def config_section(subject: Subject) -> str:
 
 def records_html(run: Path) -> str:
     """Each trained skill's frames, share of them on target, training success,
-    graduation, restarts and retrains, from the library (``scalar status`` prints it)."""
+    graduation, restarts, reward-only revisions and retrains, from the library (``scalar status`` prints it)."""
     records = read_json(run / "library" / "meta.json").get("records")
     if not isinstance(records, list):
         raise Skip("library/meta.json: no records")
-    header = ["skill", "frames", "on target", "success", "graduated", "restarts", "retrains"]
+    header = [
+        "skill",
+        "frames",
+        "on target",
+        "success",
+        "graduated",
+        "restarts",
+        "reward revisions",
+        "retrains",
+    ]
     rows = []
     for r in records:
         if not isinstance(r, dict):
@@ -157,6 +166,7 @@ def records_html(run: Path) -> str:
                 f"{rate:.1%}" if isinstance(rate, int | float) else rate,
                 "yes" if r.get("graduated") else "no",
                 r.get("restarts", 0),
+                r.get("reshapes", 0),
                 r.get("retrains", 0),
             ]
         )

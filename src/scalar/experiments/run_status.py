@@ -27,6 +27,7 @@ RECORD_FIELDS = (
     "target_frame_fraction",
     "restarts",
     "retrains",
+    "reshapes",
 )
 """What ``status`` shows of each trained skill's record in the library."""
 

@@ -244,6 +244,15 @@ def reward_of(spec: SkillSpec) -> RewardSpec:
     return RewardSpec(sparse=TERMINATION_SPARSE if spec.ephemeral else spec.primary_gain)
 
 
+def reward_only_change(old: SkillSpec, new: SkillSpec) -> bool:
+    """True when ``new`` differs from ``old`` in its reward alone: the operator (gain,
+    requirements, consumption, termination) is the same, so an expert trained on
+    ``old`` is a fair start for ``new`` and the plan does not change."""
+    return old != new and old.model_copy(update={"reward": None}) == new.model_copy(
+        update={"reward": None}
+    )
+
+
 def shaped_for_survival(spec: SkillSpec, need: str | None = None) -> SkillSpec:
     """``spec`` whose reward pays for ``need`` (``reward.survival`` at least
     SURVIVAL_SHAPING): what failure analysis makes of a skill whose agents die of it.

@@ -216,10 +216,22 @@ def test_a_goal_whose_rate_reached_the_threshold_is_not_failing_at_a_dip():
     assert tracker.peak == 0.01
 
 
-def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path):
+def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path, monkeypatch):
     """The goal takes what remains of --total-frames; failure analysis does not wait for
     all of it to be spent: after each frames_per_skill of it below the failure threshold
-    the goal is reviewed, and a revision restarts it with what then remains."""
+    the goal is reviewed, and a revision starts its budget again with what then remains.
+    A revision of its reward alone (survival shaping) keeps the expert it trained and is
+    counted as a reshape, not a restart."""
+    from scalar.algos.scalar.network import FCSkillNet
+
+    resets = []
+    real_reset = FCSkillNet.reset_expert
+
+    def spy(self, params, key, skill_id):
+        resets.append(skill_id)
+        return real_reset(self, params, key, skill_id)
+
+    monkeypatch.setattr(FCSkillNet, "reset_expert", spy)
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     total = FRAMES_PER_UPDATE * (2 + 6)  # Collect Wood's 2 updates, 6 left for the goal
     cfg = place_table_run(
@@ -233,8 +245,86 @@ def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp
     # after 2 updates (revised: restart), after 2 more of the restart, at its end (4)
     assert failures == [2 * FRAMES_PER_UPDATE, 2 * FRAMES_PER_UPDATE, 4 * FRAMES_PER_UPDATE]
     wood, table = library.records
-    assert (table.skill, table.restarts, table.frames) == ("Place Table", 1, 4 * FRAMES_PER_UPDATE)
+    assert (table.skill, table.frames) == ("Place Table", 4 * FRAMES_PER_UPDATE)
+    assert (table.restarts, table.reshapes) == (0, 1)
+    assert resets == []  # the shaped goal went on training the same expert
     saved = json.loads((run.path / "library" / "meta.json").read_text())
+    assert saved["reshapes"] == {"Place Table": 1} and saved["restarts"] == {}
+    assert load_library(run.path / "library").reshapes == saved["reshapes"]
     spec = next(s for s in saved["kb"]["skills"] if s["skill_name"] == "Place Table")
     assert spec["reward"]["survival"] == SURVIVAL_SHAPING
     assert run.status["frames"] == total and run.status["state"] == "finished"
+
+
+class ShapeThenRefine:
+    """Scripted analyst: each failure review of the goal revises it: its reward pays for
+    food, then drink, then its operator text changes, then its reward adds energy."""
+
+    name = "scripted"
+
+    def __init__(self, goal: str):
+        self.goal, self.reviews = goal, []
+
+    def review(self, spec, kb, evidence):
+        from scalar.skills.schema import shaped_for_survival
+
+        if spec.skill_name != self.goal or evidence.kind != "failure":
+            return None
+        self.reviews.append(evidence.frames)
+        reward = reward_of(spec)
+        paid = reward.weighed_needs() if reward.survival else ()
+        for need in ("food", "drink"):
+            if need not in paid:
+                return Revision(shaped_for_survival(spec, need), self.name, (need,))
+        if not spec.description.endswith(" +"):
+            new = spec.model_copy(update={"description": spec.description + " +"})
+            return Revision(new, self.name, ("refined",))
+        return Revision(shaped_for_survival(spec, "energy"), self.name, ("energy",))
+
+
+def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, monkeypatch):
+    """Survival shaping does not spend the goal's restarts: the goal is shaped for two
+    needs (max_reshapes 2) on the same expert, then restarted with a fresh expert for a
+    change of its operator text; a third need is refused by max_reshapes at each later
+    review, logged, and the goal trains on to the end of its budget (a refused revision
+    never ends a skill's training)."""
+    from scalar.algos.scalar.network import FCSkillNet
+    from scalar.skills import parse_kb
+
+    resets = []
+    real_reset = FCSkillNet.reset_expert
+
+    def spy(self, params, key, skill_id):
+        resets.append(skill_id)
+        return real_reset(self, params, key, skill_id)
+
+    monkeypatch.setattr(FCSkillNet, "reset_expert", spy)
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
+    total = FRAMES_PER_UPDATE * (2 + 14)  # Collect Wood's 2 updates, 14 for the goal
+    cfg = place_table_run(
+        2,
+        total_frames=total,
+        goal_success=1.01,
+        max_retrains=0,
+        max_restarts=2,
+        max_reshapes=2,
+        analysis=analysis,
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    analyst = ShapeThenRefine("Place Table")
+    library = train_scalar(cfg, run, analyst=analyst)
+    wood, table = library.records
+    assert (table.restarts, table.reshapes) == (1, 2)
+    assert resets == [table.skill_id]  # the one restart alone replaced the expert
+    spec = parse_kb(library.kb).skill("Place Table")
+    assert reward_of(spec).weighed_needs() == ("food", "drink")
+    assert spec.description.endswith(" +")
+    # revised after 2 updates three times (8 updates then left), then energy is refused
+    # after 2, 4 and 6 of them and at the end of the budget (8)
+    step = FRAMES_PER_UPDATE
+    assert analyst.reviews == [2 * step] * 4 + [4 * step, 6 * step, 8 * step]
+    assert table.frames == 8 * step and run.status["frames"] == total
+    lines = [json.loads(x) for x in (run.path / "analysis.jsonl").read_text().splitlines()]
+    refused = [x["refused"] for x in lines if x.get("refused")]
+    assert refused == ["its reward was revised 2 times (max_reshapes)"] * 4
+    assert run.status["state"] == "finished"

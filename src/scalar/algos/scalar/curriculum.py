@@ -44,6 +44,7 @@ from scalar.rl.devices import device_count
 from scalar.rl.skeleton import check_finite
 from scalar.skills import parse_kb
 from scalar.skills.compile import compile_skills, skill_index
+from scalar.skills.schema import SkillSpec, reward_only_change
 
 
 def make_learner(env, ppo: PPOConfig, scalar: ScalarConfig, frames_per_skill: int, reset_prob):
@@ -112,6 +113,7 @@ def train_scalar(
     analysis = TrajectoryAnalysis(
         learner, analyst, registry, cfg.analysis, run, cfg.goal, merge_ephemeral=merge
     )
+    analysis.target_bound = lambda old, new: _bound_reached(old, new, library, cfg)
     table = compile_skills(
         kb.skills, registry, max_skills=cfg.scalar.max_skills, health_regain=cfg.health_regain
     )
@@ -236,7 +238,7 @@ def train_scalar(
                 and cfg.analysis.enabled
                 and skill_run.spent_updates < skill_run.budget
                 and tracker.peak < cfg.analysis.failure_below
-                and restarts.get(target.skill, 0) < cfg.max_restarts
+                and _may_revise(target.skill, library, cfg)
             ):
                 # the goal takes what remains of --total-frames: it is reviewed for
                 # failure after each frames_per_skill of it that never reached the failure
@@ -299,10 +301,14 @@ def train_scalar(
             runs[target.skill] = _SkillRun(analyzed=True)
             status("running")
             continue
-        if outcome is not None and _apply_outcome(outcome, target.skill, restarts, cfg):
+        trained_spec = kb.skill(target.skill)
+        if outcome is not None and _apply_outcome(outcome, trained_spec, library, cfg):
             kb = outcome.kb
             if outcome.target is not None:
-                runs[target.skill] = _SkillRun()
+                runs[target.skill] = _SkillRun()  # a fresh budget (the goal: what remains)
+            if outcome.target is not None and not reward_only_change(
+                trained_spec, outcome.target.spec
+            ):
                 # discard the partly trained policy: fresh expert, same shapes (no recompile)
                 key, sub = jax.random.split(key)
                 params = learner.net.reset_expert(state.params, sub, ids[target.skill])
@@ -331,6 +337,7 @@ def train_scalar(
                 target_frame_fraction=target_frames / max(frames, 1),
                 restarts=restarts.get(target.skill, 0),
                 retrains=retrains.get(target.skill, 0),
+                reshapes=library.reshapes.get(target.skill, 0),
             )
         )
         library.params = jax.device_get(state.params)  # a host copy: updates donate state
@@ -351,20 +358,48 @@ def _goal(result: dict) -> float:
     return result["goal_success"]["rate"]
 
 
-def _apply_outcome(outcome, skill: str, restarts: dict[str, int], cfg: TrainRunConfig) -> bool:
+def _apply_outcome(outcome, spec: SkillSpec, library: Library, cfg: TrainRunConfig) -> bool:
     """Fold an analysis outcome into ``outcome.kb``; True when the KB changed.
 
-    A target revision counts against the skill's restart limit; past it, the revision
-    is logged (RUN_DIR/specs) but the spec is kept.
+    A target revision counts against the skill's restart limit, or, when it changes
+    the reward alone (``reward_only_change``), against ``max_reshapes``. Analysis
+    refuses one past its limit (``_bound_reached``: logged, the skill trains on); one
+    that reaches here past it all the same is dropped.
     """
     changed = bool(outcome.prerequisites)
-    if outcome.target is not None and restarts.get(skill, 0) < cfg.max_restarts:
-        restarts[skill] = restarts.get(skill, 0) + 1
+    if outcome.target is not None and not _bound_reached(spec, outcome.target.spec, library, cfg):
+        spent = _spent(spec, outcome.target.spec, library)
+        spent[spec.skill_name] = spent.get(spec.skill_name, 0) + 1
         outcome.kb = replace_skill(outcome.kb, outcome.target.spec)
         changed = True
     else:
         outcome.target = None
     return changed
+
+
+def _spent(old: SkillSpec, new: SkillSpec, library: Library) -> dict[str, int]:
+    """The counts a revision old -> new is charged to: reshapes or restarts."""
+    return library.reshapes if reward_only_change(old, new) else library.restarts
+
+
+def _bound_reached(old: SkillSpec, new: SkillSpec, library: Library, cfg) -> str | None:
+    """Why the skill in training may not be revised old -> new now, or None."""
+    if reward_only_change(old, new):
+        if library.reshapes.get(old.skill_name, 0) >= cfg.max_reshapes:
+            return f"its reward was revised {cfg.max_reshapes} times (max_reshapes)"
+        return None
+    if library.restarts.get(old.skill_name, 0) >= cfg.max_restarts:
+        return f"it was restarted {cfg.max_restarts} times (max_restarts)"
+    return None
+
+
+def _may_revise(skill: str, library: Library, cfg: TrainRunConfig) -> bool:
+    """Whether a review of ``skill`` may still change its spec: a restart or a reshape
+    is left (a goal's mid-budget reviews stop when neither is)."""
+    return (
+        library.restarts.get(skill, 0) < cfg.max_restarts
+        or library.reshapes.get(skill, 0) < cfg.max_reshapes
+    )
 
 
 def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:

@@ -42,6 +42,8 @@ class SkillRecord:
     target_frame_fraction: float
     restarts: int = 0
     retrains: int = 0
+    reshapes: int = 0
+    """Revisions of its reward alone that it trained through (``max_reshapes``)."""
     """Extra budgets it trained for below graduation (Algorithm 1; ``max_retrains``)."""
 
 
@@ -57,6 +59,8 @@ class Library:
     restarts: dict[str, int] = field(default_factory=dict)
     """Restarts spent per skill (revisions of its spec while it trained), kept across
     ``scalar resume`` so that the restart bound holds for the whole run."""
+    reshapes: dict[str, int] = field(default_factory=dict)
+    """Reward-only revisions spent per skill (``max_reshapes``), kept the same way."""
 
     @property
     def trained(self) -> set[str]:
@@ -74,6 +78,7 @@ def save_library(path: Path, library: Library) -> None:
         "kb": library.kb,
         "records": [asdict(r) for r in library.records],
         "restarts": dict(library.restarts),
+        "reshapes": dict(library.reshapes),
     }
     if library.backbone is not None and library.backbone.kind != "fc":
         meta["backbone"] = library.backbone.to_dict()
@@ -93,7 +98,8 @@ def load_library(path: Path) -> Library:
         moe = MoEConfig(**meta["moe"])
         backbone = BackboneConfig(**meta["backbone"]) if "backbone" in meta else None
         restarts = {str(k): int(v) for k, v in dict(meta.get("restarts", {})).items()}
+        reshapes = {str(k): int(v) for k, v in dict(meta.get("reshapes", {})).items()}
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"{path}: unreadable library ({type(err).__name__}: {err})") from None
     params = read_item(path, "params") if records or (resolve(path) / "params").is_dir() else None
-    return Library(moe, meta["kb"], records, params, backbone, restarts)
+    return Library(moe, meta["kb"], records, params, backbone, restarts, reshapes)

@@ -2,7 +2,8 @@
 
 When the skill in training first succeeds, the policy is recorded on its chain until
 K successful executions of the target are seen (a few recording rounds at most), and
-the analyst reviews them. A revised target spec restarts the skill; revised specs of
+the analyst reviews them. A revised target spec restarts the skill (one that changes
+its reward alone keeps training the same expert: ``reward_only_change``); revised specs of
 already trained prerequisites (seen in the same recordings) update the KB and the
 plan without retraining them: the online adaptation of §4.5. A skill that ends its
 budget below the failure threshold has its failed executions reviewed for missing
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import jax
@@ -103,6 +105,10 @@ class TrajectoryAnalysis:
         """Per skill, the spec (json) it held at each saved revision, oldest first."""
         self.episode_length: float | None = None
         """The chain's mean episode length in training (set by the curriculum)."""
+        self.target_bound: Callable[[SkillSpec, SkillSpec], str | None] | None = None
+        """Why a revision (old, new) of the skill in training may not be made now (its
+        restarts or reshapes spent), None if it may; set by the curriculum. A refused
+        revision is logged and the skill trains on: it never ends a skill's training."""
 
     @property
     def rounds(self) -> int:
@@ -159,7 +165,7 @@ class TrajectoryAnalysis:
         if wins:
             evidence = Evidence("success", target.skill, target.n, wins, plan=plan, **context)
             again = self._again(state, steps, len(steps) - 1, evidence)
-            outcome.target = self._review(kb.skill(target.skill), kb, evidence, again)
+            outcome.target = self._review(kb.skill(target.skill), kb, evidence, again, bounded=True)
         if outcome.target is None and self.cfg.adapt_trained:
             revisions = []
             for i in range(len(steps)):  # the skills steps folded in, the target's too
@@ -235,7 +241,7 @@ class TrajectoryAnalysis:
         plan = tuple((s.skill, s.n) for s in steps)
         # reviewed even with no failed execution seen: then the target was never reached
         evidence = Evidence("failure", target.skill, target.n, fails, plan=plan, **context)
-        outcome.target = self._review(kb.skill(target.skill), kb, evidence)
+        outcome.target = self._review(kb.skill(target.skill), kb, evidence, bounded=True)
         return outcome
 
     def _again(self, state, steps, index: int, evidence: Evidence):
@@ -258,7 +264,16 @@ class TrajectoryAnalysis:
 
         return record_again
 
-    def _review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence, again=None):
+    def _review(
+        self,
+        spec: SkillSpec,
+        kb: KnowledgeBase,
+        evidence: Evidence,
+        again=None,
+        bounded: bool = False,
+    ):
+        """The analyst's revision of ``spec``, held steady and checked, or None; a
+        ``bounded`` review (the skill in training) also answers to ``target_bound``."""
         revision = self.analyst.review(spec, kb, evidence)
         if revision is None or revision.spec == spec:
             # an unchanged spec may still come with the analyst's reasons (a survival need
@@ -270,6 +285,8 @@ class TrajectoryAnalysis:
             self._log(spec, None, evidence, refused="; ".join(held))
             return None
         problem = self._unplannable(replace_skill(kb, revision.spec))
+        if not problem and bounded and self.target_bound is not None:
+            problem = self.target_bound(spec, revision.spec)
         if problem:
             self._log(spec, None, evidence, refused=problem)
             return None

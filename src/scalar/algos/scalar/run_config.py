@@ -38,6 +38,11 @@ class TrainRunConfig:
     """Episodes on the target needed before a success rate counts."""
     max_restarts: int = 3
     """Refinements (restarts) allowed per skill before its spec is kept as is."""
+    max_reshapes: int = 3
+    """Revisions of a skill's reward alone (survival shaping) allowed per skill. They
+    keep its expert and do not count against ``max_restarts``: the operator is the same,
+    and discarding an expert that has learnt to stay alive for a change of what it is
+    paid for throws that away (one per need, so three cover Classic's)."""
     max_retrains: int = 1
     """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
     whose analysis changes nothing, trains this many more
@@ -103,6 +108,7 @@ class TrainRunConfig:
                     "goal_success",
                     "min_attempts",
                     "max_restarts",
+                    "max_reshapes",
                     "max_retrains",
                     "seed",
                     "eval_every",
