@@ -136,6 +136,9 @@ def test_a_revision_past_the_compiled_shapes_is_refused_and_the_run_goes_on(tmp_
     lines = [json.loads(x) for x in (run.path / "analysis.jsonl").read_text().splitlines()]
     refused = [x for x in lines if x.get("refused")]
     assert refused and "more than max_plan 2" in refused[0]["refused"]
+    # what was found and proposed stays in the log, though the spec is kept
+    assert refused[0]["reasons"] == ["needs a sapling"]
+    assert refused[0]["proposed"] == {"requirements": {"sapling": [None, "lambda n: 1"]}}
     assert not (run.path / "specs" / "place_table.v1.json").exists()
     assert run.status["state"] == "finished"
 
@@ -325,6 +328,9 @@ def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, mon
     assert analyst.reviews == [2 * step] * 4 + [4 * step, 6 * step, 8 * step]
     assert table.frames == 8 * step and run.status["frames"] == total
     lines = [json.loads(x) for x in (run.path / "analysis.jsonl").read_text().splitlines()]
-    refused = [x["refused"] for x in lines if x.get("refused")]
-    assert refused == ["its reward was revised 2 times (max_reshapes)"] * 4
+    refused = [x for x in lines if x.get("refused")]
+    assert [x["refused"] for x in refused] == ["its reward was revised 2 times (max_reshapes)"] * 4
+    assert refused[0]["reasons"] == ["energy"]
+    # food+drink -> every need (written as the bare weight)
+    assert refused[0]["proposed"] == {"reward": {"survival": ["0.1 food+drink", "0.1"]}}
     assert run.status["state"] == "finished"

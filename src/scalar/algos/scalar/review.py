@@ -280,15 +280,16 @@ class TrajectoryAnalysis:
             # already paid for, a failure cause nothing in the KB answers)
             self._log(spec, None, evidence, reasons=revision.reasons if revision else ())
             return None
+        proposed = revision
         revision, held = self._steady(spec, kb, revision, again)
         if revision is None:
-            self._log(spec, None, evidence, refused="; ".join(held))
+            self._refused(spec, proposed, evidence, "; ".join(held))
             return None
         problem = self._unplannable(replace_skill(kb, revision.spec))
         if not problem and bounded and self.target_bound is not None:
             problem = self.target_bound(spec, revision.spec)
         if problem:
-            self._log(spec, None, evidence, refused=problem)
+            self._refused(spec, revision, evidence, problem)
             return None
         if held:
             revision = Revision(
@@ -394,6 +395,7 @@ class TrajectoryAnalysis:
         evidence: Evidence,
         refused: str | None = None,
         reasons: tuple[str, ...] = (),
+        proposed: dict | None = None,
     ) -> None:
         line = {
             "skill": spec.skill_name,
@@ -406,8 +408,22 @@ class TrajectoryAnalysis:
         }
         if refused:
             line["refused"] = refused
+        if proposed:
+            line["proposed"] = proposed
         with (self.run.path / "analysis.jsonl").open("a") as f:
             f.write(json.dumps(line) + "\n")
+
+    def _refused(self, spec: SkillSpec, proposed: Revision, evidence: Evidence, why: str):
+        """Log a revision that is not made: what the analyst found and proposed (its
+        reasons and the diff), and why it was refused."""
+        self._log(
+            spec,
+            None,
+            evidence,
+            refused=why,
+            reasons=proposed.reasons,
+            proposed=spec_diff(spec, proposed.spec),
+        )
 
     def _save_version(
         self, old: SkillSpec, revision: Revision, evidence: Evidence, kb: KnowledgeBase
