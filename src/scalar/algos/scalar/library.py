@@ -42,9 +42,9 @@ class SkillRecord:
     target_frame_fraction: float
     restarts: int = 0
     retrains: int = 0
+    """Extra budgets it trained for below graduation (Algorithm 1; ``max_retrains``)."""
     reshapes: int = 0
     """Revisions of its reward alone that it trained through (``max_reshapes``)."""
-    """Extra budgets it trained for below graduation (Algorithm 1; ``max_retrains``)."""
 
 
 @dataclass
