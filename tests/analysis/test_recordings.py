@@ -91,3 +91,30 @@ def test_agents_still_waiting_at_the_end_are_failures_only_past_the_threshold():
     for after, outcomes in ((251, {"death": 4}), (128, {"death": 4, "unfinished": 3})):
         out = extract(t, REGISTRY, steps, unfinished_after=after)[0]
         assert Counter(e.outcome for e in out) == outcomes
+
+
+def test_first_per_env_samples_how_executions_end_not_the_quickest():
+    """Two envs die of damage every 20 steps (restored, they die again); six die of
+    tiredness at step 300. The first ten failures to end (``limit``) are all the quick
+    deaths, nine of them from those two envs; each env's first execution gives the six
+    tiredness deaths against two, uncapped by the limit."""
+    from collections import Counter
+
+    energy = REGISTRY.index("intrinsic:energy")
+    t = trace(horizon=320, envs=8)
+    for env in (0, 1):
+        for t_end in range(19, 320, 20):
+            t["z_next"][t_end, env, HEALTH] = 0
+            t["done"][t_end, env] = True
+    t["z_next"][300, 2:, HEALTH] = 0
+    t["z_next"][300, 2:, energy] = 0
+    t["done"][300, 2:] = True
+    steps = [("Eat Plant", 1)]
+    first_k = extract(t, REGISTRY, steps, limit=10)[0]
+    assert Counter(e.death_cause for e in first_k) == {"health": 10}
+    sample = extract(t, REGISTRY, steps, limit=10, first_per_env=True)[0]
+    assert Counter(e.death_cause for e in sample) == {"energy": 6, "health": 2}
+    # a failure after an env's first execution is not kept, nor an unfinished one
+    t["done"][300, 2:] = False
+    later = extract(t, REGISTRY, steps, unfinished_after=10, first_per_env=True)[0]
+    assert Counter(e.outcome for e in later) == {"death": 2, "unfinished": 6}

@@ -43,14 +43,20 @@ def extract(
     want: set[int] | None = None,
     limit: int | None = None,
     unfinished_after: int | None = None,
+    first_per_env: bool = False,
 ) -> dict[int, list[Execution]]:
-    """Executions per plan-step index (``steps[i] = (skill, n)``), in order of ending.
+    """Executions per plan-step index (``steps[i] = (skill, n)``), env by env.
 
     ``want`` restricts to some plan steps; ``limit`` caps the successes kept per step
     (the first ones, as the paper's first K successful executions); failures are kept
     up to the same cap. With ``unfinished_after``, an execution still running when the
     recording ends, after at least that many steps, is kept as an ``unfinished`` failure
     (Craftax episodes outlast any recording, so timeouts are rarely seen whole).
+
+    ``first_per_env``: only each env's first execution of a step is kept, and failures
+    are not capped: a sample of how executions end. The first K failures to end are the
+    quickest deaths: Eat Plant's reviews read death by damage (9 of 10, within a round)
+    where its agents, rolled out from fresh worlds, mostly died with no energy left.
     """
     counted = [f for f in registry.factors if f.kind in COUNTED_KINDS]
     closest = [f for f in registry.factors if f.kind == "closest"]
@@ -60,7 +66,7 @@ def extract(
     out: dict[int, list[Execution]] = {i: [] for i in range(len(steps))}
     kept: Counter = Counter()
     for env in range(num_envs):
-        start = None
+        start, seen = None, set()
         for t in range(horizon):
             p = int(pointer[t, env])
             begins = t == 0 or done[t - 1, env] or pointer[t - 1, env] != p
@@ -70,9 +76,12 @@ def extract(
                 continue
             if finished[t, env] or done[t, env]:
                 success = bool(finished[t, env])
-                if (want is None or p in want) and p < len(steps):
+                first = p not in seen
+                seen.add(p)
+                if (want is None or p in want) and p < len(steps) and (first or not first_per_env):
                     key = (p, success)
-                    if limit is None or kept[key] < limit:
+                    uncapped = first_per_env and not success
+                    if limit is None or uncapped or kept[key] < limit:
                         kept[key] += 1
                         out[p].append(
                             _execution(
@@ -83,7 +92,8 @@ def extract(
         p = int(pointer[-1, env])
         long_enough = unfinished_after is not None and start is not None
         wanted = p < len(steps) and (want is None or p in want)
-        room = limit is None or kept[(p, False)] < limit
+        wanted = wanted and not (first_per_env and p in seen)
+        room = limit is None or first_per_env or kept[(p, False)] < limit
         if long_enough and horizon - start >= unfinished_after and wanted and room:
             kept[(p, False)] += 1
             out[p].append(

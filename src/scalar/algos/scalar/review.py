@@ -135,7 +135,10 @@ class TrajectoryAnalysis:
         return max(floor, min(math.ceil(self.episode_length), window // 2))
 
     def record(self, state, steps, success: bool, salt: int = 0) -> dict[int, list[Execution]]:
-        """Executions per plan step, recorded until the target has K of the wanted kind.
+        """Executions per plan step. For successes, recorded until the target has K (the
+        paper's first K); for failures, the whole window, each env's first execution
+        of a step (``extract(first_per_env=True)``): a sample of how the executions end,
+        where the first K failures to end would be the quickest deaths.
 
         ``salt`` picks other worlds and actions (a second, independent recording)."""
         if self._record is None:
@@ -147,12 +150,19 @@ class TrajectoryAnalysis:
             key = jax.random.fold_in(state.key, 7919 + 1009 * salt + round_)
             carry, trace = self._record(state, carry, key, jnp.bool_(round_ == 0))
             traces.append(jax.device_get(trace))
-            unfinished = None if success else self.unfinished_after
-            found = extract(
-                concat(traces), self.registry, pairs, limit=self.cfg.k, unfinished_after=unfinished
-            )
-            if sum(e.success == success for e in found[target]) >= self.cfg.k:
+            if not success:
+                continue
+            found = extract(concat(traces), self.registry, pairs, limit=self.cfg.k)
+            if sum(e.success for e in found[target]) >= self.cfg.k:
                 break
+        if not success:
+            found = extract(
+                concat(traces),
+                self.registry,
+                pairs,
+                unfinished_after=self.unfinished_after,
+                first_per_env=True,
+            )
         return found
 
     def on_success(self, state, kb: KnowledgeBase, steps, trained: set[str], context: dict):
