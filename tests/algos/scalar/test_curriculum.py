@@ -184,6 +184,22 @@ def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_pat
         assert capped[0] == capped[1] and capped[0]["length_mean"] <= 37
 
 
+@pytest.fixture
+def resets(monkeypatch) -> list[int]:
+    """The skill ids whose experts the run replaced (a spy on FCSkillNet.reset_expert)."""
+    from scalar.algos.scalar.network import FCSkillNet
+
+    seen: list[int] = []
+    real_reset = FCSkillNet.reset_expert
+
+    def spy(self, params, key, skill_id):
+        seen.append(skill_id)
+        return real_reset(self, params, key, skill_id)
+
+    monkeypatch.setattr(FCSkillNet, "reset_expert", spy)
+    return seen
+
+
 class ShapeGoalOnce:
     """Scripted analyst: the goal's first failure review turns survival shaping on."""
 
@@ -219,22 +235,12 @@ def test_a_goal_whose_rate_reached_the_threshold_is_not_failing_at_a_dip():
     assert tracker.peak == 0.01
 
 
-def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path, monkeypatch):
+def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path, resets):
     """The goal takes what remains of --total-frames; failure analysis does not wait for
     all of it to be spent: after each frames_per_skill of it below the failure threshold
     the goal is reviewed, and a revision starts its budget again with what then remains.
     A revision of its reward alone (survival shaping) keeps the expert it trained and is
     counted as a reshape, not a restart."""
-    from scalar.algos.scalar.network import FCSkillNet
-
-    resets = []
-    real_reset = FCSkillNet.reset_expert
-
-    def spy(self, params, key, skill_id):
-        resets.append(skill_id)
-        return real_reset(self, params, key, skill_id)
-
-    monkeypatch.setattr(FCSkillNet, "reset_expert", spy)
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     total = FRAMES_PER_UPDATE * (2 + 6)  # Collect Wood's 2 updates, 6 left for the goal
     cfg = place_table_run(
@@ -285,23 +291,14 @@ class ShapeThenRefine:
         return Revision(shaped_for_survival(spec, "energy"), self.name, ("energy",))
 
 
-def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, monkeypatch):
+def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, resets):
     """Survival shaping does not spend the goal's restarts: the goal is shaped for two
     needs (max_reshapes 2) on the same expert, then restarted with a fresh expert for a
     change of its operator text; a third need is refused by max_reshapes at each later
     review, logged, and the goal trains on to the end of its budget (a refused revision
     never ends a skill's training)."""
-    from scalar.algos.scalar.network import FCSkillNet
     from scalar.skills import parse_kb
 
-    resets = []
-    real_reset = FCSkillNet.reset_expert
-
-    def spy(self, params, key, skill_id):
-        resets.append(skill_id)
-        return real_reset(self, params, key, skill_id)
-
-    monkeypatch.setattr(FCSkillNet, "reset_expert", spy)
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     total = FRAMES_PER_UPDATE * (2 + 14)  # Collect Wood's 2 updates, 14 for the goal
     cfg = place_table_run(
