@@ -10,9 +10,8 @@ budget below the failure threshold has its failed executions reviewed for missin
 prerequisites. Every version is kept in RUN_DIR/specs with its diff and evidence.
 
 Revisions are held steady (issue 13, item 0): decreases are attributed to the skill
-whose work they are (:mod:`scalar.analysis.attribution`); a revision that sets a count
-back to a value it held before needs a second recording that agrees; and one count of
-one skill changes at most ``AnalysisConfig.max_count_changes`` times in a run.
+whose work they are (:mod:`scalar.analysis.attribution`), and counts that would
+oscillate are held back (:mod:`scalar.algos.scalar.steadiness`).
 """
 
 from __future__ import annotations
@@ -26,6 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from scalar.algos.scalar.record import make_recorder
+from scalar.algos.scalar.steadiness import CountHistory
 from scalar.analysis.attribution import Attribution, absorbed_part
 from scalar.analysis.recordings import concat, extract
 from scalar.analysis.revision import Analyst, Evidence, Revision, spec_diff
@@ -101,8 +101,10 @@ class TrajectoryAnalysis:
         self._record = None
         self.reviewed: set[tuple[str, str]] = set()
         """(skill, spec json) already reviewed as a trained prerequisite."""
-        self._held: dict[str, list[dict]] | None = None
-        """Per skill, the spec (json) it held at each saved revision, oldest first."""
+        self.history = CountHistory(
+            run.path / "specs", cfg.max_count_changes, confirm_undo=cfg.confirm_undo
+        )
+        """The counts each skill has held, to hold revisions steady."""
         self.episode_length: float | None = None
         """The chain's mean episode length in training (set by the curriculum)."""
         self.target_bound: Callable[[SkillSpec, SkillSpec], str | None] | None = None
@@ -291,7 +293,7 @@ class TrajectoryAnalysis:
             self._log(spec, None, evidence, reasons=revision.reasons if revision else ())
             return None
         proposed = revision
-        revision, held = self._steady(spec, kb, revision, again)
+        revision, held = self.history.steady(spec, kb, revision, self.analyst, again)
         if revision is None:
             self._refused(spec, proposed, evidence, "; ".join(held))
             return None
@@ -311,70 +313,9 @@ class TrajectoryAnalysis:
         self._save_version(spec, revision, evidence, kb)
         return revision
 
-    # -- steadiness --------------------------------------------------------------------
     def held_values(self, skill: str, key: str, current: SkillSpec) -> list[tuple]:
-        """The (requirement, consumption) of ``key`` that ``skill`` has held in this run,
-        oldest first, ending with the current one (consecutive repeats merged)."""
-        if self._held is None:
-            self._held = {}
-            folder = self.run.path / "specs"
-            records = []
-            for path in folder.glob("*.v*.json") if folder.is_dir() else ():
-                try:
-                    record = json.loads(path.read_text())
-                    records.append((int(record["version"]), record["skill"], record["before"]))
-                except (OSError, ValueError, KeyError, TypeError):
-                    continue  # a damaged version file: its history is not counted
-            for _, name, before in sorted(records, key=lambda r: r[0]):
-                self._held.setdefault(name, []).append(before)
-        values = [_count_of(s, key) for s in self._held.get(skill, [])]
-        values.append(_count_of(current.model_dump(mode="json"), key))
-        return [v for i, v in enumerate(values) if i == 0 or v != values[i - 1]]
-
-    def _steady(self, spec: SkillSpec, kb: KnowledgeBase, revision: Revision, again):
-        """``revision`` without the count changes that would oscillate; (None, reasons)
-        when nothing of it is left. An undo stands only if a second recording agrees."""
-        new = revision.spec.model_dump(mode="json")
-        old = spec.model_dump(mode="json")
-        keys = {
-            k
-            for f in ("requirements", "consumption")
-            for k in spec_diff(spec, revision.spec).get(f, {})
-        }
-        held: list[str] = []
-        second: Revision | None | bool = False  # False: not recorded yet
-        for key in sorted(keys):
-            values = self.held_values(spec.skill_name, key, spec)
-            proposed = _count_of(new, key)
-            if len(values) - 1 >= self.cfg.max_count_changes:
-                held.append(
-                    f"kept {key!r}: it changed {len(values) - 1} times already "
-                    f"(AnalysisConfig.max_count_changes {self.cfg.max_count_changes})"
-                )
-            elif self.cfg.confirm_undo and proposed in values[:-1]:
-                if second is False:
-                    second = self.analyst.review(spec, kb, again()) if again else None
-                confirmed = second is not None and (
-                    _count_of(second.spec.model_dump(mode="json"), key) == proposed
-                )
-                if confirmed:
-                    continue
-                held.append(
-                    f"kept {key!r}: undoing an earlier revision needs a second recording that agrees"
-                )
-            else:
-                continue
-            for field in ("requirements", "consumption"):
-                if key in old[field]:
-                    new[field][key] = old[field][key]
-                else:
-                    new[field].pop(key, None)
-        if not held:
-            return revision, held
-        steady = SkillSpec.model_validate(new)
-        if steady == spec:
-            return None, held
-        return Revision(steady, revision.analyst, revision.reasons, revision.details), held
+        """The counts of ``key`` that ``skill`` has held in this run (:class:`CountHistory`)."""
+        return self.history.held_values(skill, key, current)
 
     def _unplannable(self, kb: KnowledgeBase) -> str | None:
         """Why a run cannot go on with ``kb``, or None: the goal no longer plans (e.g. a
@@ -440,8 +381,7 @@ class TrajectoryAnalysis:
     ) -> None:
         """RUN_DIR/specs/<skill>.vN.json: before, after, diff, reasons and evidence."""
         self._log(old, revision, evidence)
-        if self._held is not None:
-            self._held.setdefault(old.skill_name, []).append(old.model_dump(mode="json"))
+        self.history.saved(old)
         folder = self.run.path / "specs"
         folder.mkdir(exist_ok=True)
         slug = old.skill_name.lower().replace(" ", "_")
@@ -464,11 +404,6 @@ class TrajectoryAnalysis:
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(record, indent=2, default=str))
         tmp.replace(path)
-
-
-def _count_of(spec: dict, key: str) -> tuple:
-    """(requirement, consumption) of ``key`` in a spec's json, None where absent."""
-    return (spec.get("requirements", {}).get(key), spec.get("consumption", {}).get(key))
 
 
 def replace_skill(kb: KnowledgeBase, spec: SkillSpec) -> KnowledgeBase:
