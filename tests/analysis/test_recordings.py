@@ -64,15 +64,18 @@ def test_limit_keeps_the_first_successes():
 
 
 def test_a_death_on_lava_is_lava_whatever_the_needs():
-    from scalar.analysis.recordings import _failure
+    from scalar.symbolic.endings import failure_cause
 
     dead = {"intrinsic:health": 0.0, "intrinsic:food": 5.0, "intrinsic:drink": 5.0}
     on_lava = {"closest:LAVA": 0.0}
-    assert _failure(dead, on_lava) == ("death", "lava")
-    assert _failure(dead | {"intrinsic:drink": 0.0}, on_lava) == ("death", "lava")
-    assert _failure(dead | {"intrinsic:drink": 0.0}, {"closest:LAVA": 1.0}) == ("death", "drink")
-    assert _failure(dead, {}) == ("death", "health")
-    assert _failure(dead | {"intrinsic:health": 3.0}, on_lava) == ("timeout", None)
+    assert failure_cause(dead, on_lava) == ("death", "lava")
+    assert failure_cause(dead | {"intrinsic:drink": 0.0}, on_lava) == ("death", "lava")
+    assert failure_cause(dead | {"intrinsic:drink": 0.0}, {"closest:LAVA": 1.0}) == (
+        "death",
+        "drink",
+    )
+    assert failure_cause(dead, {}) == ("death", "health")
+    assert failure_cause(dead | {"intrinsic:health": 3.0}, on_lava) == ("timeout", None)
 
 
 def test_agents_still_waiting_at_the_end_are_failures_only_past_the_threshold():

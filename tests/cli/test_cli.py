@@ -125,6 +125,23 @@ def test_a_step_cap_holds_exactly_whatever_the_chunk():
     runs = [evaluate(env, policy, "random", 4, seed=3, max_steps=37, chunk=c) for c in (200, 10)]
     assert runs[0].to_dict() == runs[1].to_dict()
     assert runs[0].length_mean == 37 and runs[0].truncated == 4
+    assert runs[0].ends == {"running": 4} and runs[0].deaths == {"count": 0}
+
+
+def test_random_agents_die_and_the_evaluation_says_of_what():
+    """Episodes run to the game's end: each has one ending, read from its last state."""
+    from scalar.envs.craftax import CraftaxEnv, EnvConfig
+    from scalar.experiments.evaluate import evaluate, random_policy
+
+    env = EnvConfig("classic")
+    result = evaluate(env, random_policy(CraftaxEnv(env).num_actions), "random", 8, seed=1)
+    assert result.truncated == 0 and sum(result.ends.values()) == 8
+    causes = {"lava", "food", "drink", "energy", "health"}
+    assert all(k in {f"death ({c})" for c in causes} | {"timeout"} for k in result.ends)
+    died = sum(v for k, v in result.ends.items() if k.startswith("death"))
+    assert died == result.deaths["count"] >= 1  # random agents do not outlive 10,000 steps
+    assert 0 < result.deaths["length_mean"] <= result.length_mean * 8 / died
+    assert all(0 <= v <= 9 for v in result.deaths["needs"].values())
 
 
 @pytest.mark.parametrize(

@@ -16,7 +16,8 @@ from functools import cache
 import numpy as np
 
 from scalar.analysis.trajectory import COUNTED_KINDS, Change, Execution
-from scalar.symbolic.registry import UNSEEN_DISTANCE, FactorRegistry
+from scalar.symbolic.endings import failure_cause
+from scalar.symbolic.registry import FactorRegistry
 
 
 @cache
@@ -138,7 +139,7 @@ def _execution(
     if unfinished:
         outcome = "unfinished"
     elif not success:
-        outcome, cause = _failure(z_end, nearest)
+        outcome, cause = failure_cause(z_end, nearest)
     return Execution(
         skill=step[0],
         n=int(step[1]),
@@ -152,17 +153,3 @@ def _execution(
         death_cause=cause,
         nearest=nearest,
     )
-
-
-def _failure(z_end: dict[str, float], nearest: dict[str, float]) -> tuple[str, str | None]:
-    """death (lava; else the intrinsic that ran out; else damage) or timeout. Lava ends
-    the episode at once with health 0 whatever the needs: the agent stood on it (its
-    nearest lava was at distance 0), which no other death does."""
-    if z_end.get("intrinsic:health", 1.0) > 0:
-        return "timeout", None
-    if nearest.get("closest:LAVA", UNSEEN_DISTANCE) <= 0:
-        return "death", "lava"
-    for need in ("food", "drink", "energy"):
-        if z_end.get(f"intrinsic:{need}", 1.0) <= 0:
-            return "death", need
-    return "death", "health"

@@ -148,6 +148,7 @@ def print_eval_table(result, console: Console | None = None) -> None:
         f"episode length {result.length_mean:.1f} ± {result.length_se:.1f}, "
         f"return {result.return_mean:.2f}, truncated {result.truncated}"
     )
+    _print_ends(console, result.to_dict())
 
 
 def print_bench(result, console: Console | None = None) -> None:
@@ -161,6 +162,14 @@ def print_bench(result, console: Console | None = None) -> None:
         table.add_row(f"[italic]{name}[/]", f"{ratio:.3f}")
     console.print(table)
     _print_cpu_note(console, result.cpu_note)
+
+
+def _print_ends(console: Console, result: dict) -> None:
+    from scalar.symbolic.endings import ends_text
+
+    text = ends_text(result)
+    if text:
+        console.print(escape(text))
 
 
 def _print_cpu_note(console: Console, note: str | None) -> None:
@@ -255,6 +264,7 @@ def print_scalar_eval(result: dict, console: Console | None = None) -> None:
     console.print(
         "achievements: " + ", ".join(f"{k} {v['rate']:.0%}" for k, v in top if v["rate"] > 0)
     )
+    _print_ends(console, result)
     if result.get("ungraduated"):
         below = ", ".join(f"{k} ({v:.0%} in training)" for k, v in result["ungraduated"].items())
         console.print(f"[yellow]the plan rests on skills that never graduated:[/] {below}")

@@ -2,7 +2,8 @@
 
 Every episode starts in a fresh world and runs until the game ends (death, timeout)
 or an optional step cap; finished envs are frozen, never reset, so each env
-contributes exactly one episode. Rates come with binomial standard errors.
+contributes exactly one episode. Rates come with binomial standard errors; how the
+episodes ended (death by cause, timeout, still running) comes with them.
 """
 
 from __future__ import annotations
@@ -18,6 +19,22 @@ import numpy as np
 
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.rl.algorithm import Policy, stateless
+from scalar.symbolic.endings import episode_ends
+
+
+def start_end(episodes: int, dim: int):
+    """The evaluation carry's record of each episode's end: (z after its last step,
+    asleep in that step)."""
+    return jnp.zeros((episodes, dim), jnp.float32), jnp.zeros((episodes,), bool)
+
+
+def track_end(end, ending, z_next, asleep):
+    """``end`` with the episodes ``ending`` this step replaced by this step's z and sleep."""
+    z_end, asleep_end = end
+    return (
+        jnp.where(ending[:, None], z_next, z_end),
+        jnp.where(ending, asleep, asleep_end),
+    )
 
 
 @dataclass
@@ -34,6 +51,10 @@ class EvalResult:
     achievements: dict[str, dict[str, float]] = field(default_factory=dict)
     recipes: dict | None = None
     """The changed recipes the episodes ran under (None: the game's)."""
+    ends: dict[str, int] = field(default_factory=dict)
+    """How the episodes ended: ``death (CAUSE)``, ``timeout``, ``running`` (at the cap)."""
+    deaths: dict = field(default_factory=dict)
+    """The deaths: count, share asleep, mean length and needs at death."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -104,7 +125,7 @@ class Evaluator:
         self._policy_of = policy_of
 
         def one(policy, cap, carry, key):
-            (obs, states, alive, length, ret, ach), memory = carry
+            (obs, states, alive, length, ret, ach, end), memory = carry
             act_key, step_key = jax.random.split(key)
             actions, memory = policy.act(act_key, obs, memory)
             keys = jax.random.split(step_key, obs.shape[0])
@@ -112,9 +133,11 @@ class Evaluator:
             seen = jax.vmap(env.observe)(base, nstates)
             acting = alive & (length < cap)  # an episode past the step cap is frozen
             ach = jnp.where(acting[:, None], jax.vmap(env.achievements)(nstates), ach)
+            end = track_end(end, acting & done, seen.z, states.is_sleeping)
             length = length + acting
             ret = ret + acting * reward
-            return ((seen.obs, nstates, alive & ~(acting & done), length, ret, ach), memory), None
+            alive = alive & ~(acting & done)
+            return ((seen.obs, nstates, alive, length, ret, ach, end), memory), None
 
         def run(params, carry, key, first, cap):
             policy = policy_of(params)
@@ -132,6 +155,7 @@ class Evaluator:
                 jnp.zeros((episodes,), jnp.int32),
                 jnp.zeros((episodes,), jnp.float32),
                 jnp.zeros((episodes, n_ach), bool),
+                start_end(episodes, env.registry.size),
             )
             return carry, policy_of(params).init(episodes)
 
@@ -145,7 +169,7 @@ class Evaluator:
         carry, steps = run_chunks(
             run, carry, key, self.cap, self.chunk, lambda c: c[0][2], progress
         )
-        _, _, alive, length, ret, ach = jax.device_get(carry[0])
+        _, _, alive, length, ret, ach, (z_end, asleep) = jax.device_get(carry[0])
         counts, episodes, env_config = ach.sum(0), self.episodes, self.env_config
         return EvalResult(
             policy=self.policy_name,
@@ -161,6 +185,7 @@ class Evaluator:
                 name.lower(): rate_with_se(float(c), episodes)
                 for name, c in zip(self.env.registry.achievements, counts)
             },
+            **episode_ends(self.env.registry, z_end, ~alive, asleep, length),
         )
 
 

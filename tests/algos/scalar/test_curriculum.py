@@ -176,12 +176,16 @@ def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_pat
     assert run.status["frames"] == 3 * 2 * 8 * 16  # two budgets of wood, one of the goal
     result = evaluate_scalar(library, cfg.env, cfg.goal, cfg.scalar.max_plan, episodes=4)
     assert set(result["ungraduated"]) == {"Collect Wood", "Place Table"}
+    assert sum(result["ends"].values()) == 4  # each episode ends once
+    assert result["ends"].get("success", 0) == round(4 * result["goal_success"]["rate"])
+    assert result["ends"].get("running", 0) == result["truncated"]
     if failure_below == 0.0:  # a step cap holds exactly, whatever the host's chunk
         capped = [
             evaluate_scalar(library, cfg.env, cfg.goal, 16, episodes=4, max_steps=37, chunk=c)
             for c in (200, 10)
         ]
         assert capped[0] == capped[1] and capped[0]["length_mean"] <= 37
+        assert capped[0]["ends"].get("running", 0) == capped[0]["truncated"]
 
 
 @pytest.fixture

@@ -2,7 +2,8 @@
 
 Each env plays one episode (later episodes are ignored). Reported: goal success,
 per-step success (completed among episodes that reached the step), every
-achievement rate with its standard error, and episode length.
+achievement rate with its standard error, episode length, and how the episodes
+ended (success, death by cause, timeout; :mod:`scalar.symbolic.endings`).
 """
 
 from __future__ import annotations
@@ -19,10 +20,11 @@ from scalar.algos.scalar.library import Library
 from scalar.algos.scalar.network import make_skill_net
 from scalar.envs.craftax import CraftaxEnv, EnvConfig
 from scalar.envs.vec import VecEnv
-from scalar.experiments.evaluate import rate_with_se, run_chunks
+from scalar.experiments.evaluate import rate_with_se, run_chunks, start_end, track_end
 from scalar.planner import plan as make_plan
 from scalar.skills import parse_kb
 from scalar.skills.compile import compile_skills, skill_index
+from scalar.symbolic.endings import episode_ends
 
 
 class ScalarEvaluator:
@@ -47,12 +49,14 @@ class ScalarEvaluator:
         chain = ChainEnv(VecEnv(env, episodes, reset_ratio=episodes, reset_reserve=0), max_plan)
 
         def one(params, table, plan, cap, carry, key):
-            (state, memory), alive, max_ptr, success, length, ach = carry
+            (state, memory), alive, max_ptr, success, length, ach, end = carry
             act_key, step_key = jax.random.split(key)
             skill = chain.active_skill(state, plan)
             logits, _, out = net.act(params, memory, state.vec.obs, skill)
             actions = jax.random.categorical(act_key, logits)
-            state_next, info = chain.step(step_key, state, actions, table, plan, jnp.float32(0.0))
+            state_next, info, z_next = chain.step_observed(
+                step_key, state, actions, table, plan, jnp.float32(0.0)
+            )
             memory = net.advance(memory, out, info.done)
             acting = alive & (length < cap)  # an episode past the step cap is frozen
             max_ptr = jnp.where(
@@ -62,8 +66,9 @@ class ScalarEvaluator:
             length = length + acting
             # the episode's achievements so far (the step's, before any reset)
             ach = jnp.where(acting[:, None], info.achievements, ach)
+            end = track_end(end, acting & info.done, z_next, state.vec.env_state.is_sleeping)
             alive = alive & ~(acting & info.done)
-            return ((state_next, memory), alive, max_ptr, success, length, ach), None
+            return ((state_next, memory), alive, max_ptr, success, length, ach, end), None
 
         def run(params, table, plan, carry, key, first, cap):
             def step(c, t):
@@ -81,6 +86,7 @@ class ScalarEvaluator:
                 jnp.zeros(episodes, bool),
                 jnp.zeros(episodes, jnp.int32),
                 jnp.zeros((episodes, n_ach), bool),
+                start_end(episodes, env.registry.size),
             )
 
         self._run, self._start = jax.jit(run), jax.jit(start)
@@ -94,7 +100,7 @@ class ScalarEvaluator:
         run = lambda c, k, t, cap: self._run(params, table, plan, c, k, t, cap)  # noqa: E731
         carry, _ = run_chunks(run, carry, key, self.cap, self.chunk, lambda c: c[1], progress)
         # a still-running episode counts what it achieved by its last step within the cap
-        _, alive, max_ptr, success, length, ach = jax.device_get(carry)
+        _, alive, max_ptr, success, length, ach, (z_end, asleep) = jax.device_get(carry)
         reached = np.maximum(max_ptr, np.where(success, len(steps), 0))
         per_step = {}
         for j, s in enumerate(steps):
@@ -120,6 +126,7 @@ class ScalarEvaluator:
                 name.lower(): rate_with_se(float(c), episodes)
                 for name, c in zip(env.registry.achievements, ach.sum(0))
             },
+            **episode_ends(env.registry, z_end, ~alive, asleep, length, success),
         }
 
 
