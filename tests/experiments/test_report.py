@@ -64,6 +64,13 @@ def with_artifacts(run: Path) -> Path:
                 "goal_success": rate(0.5),
                 "step_success": {"1. Collect Wood(2)": rate(0.9), "2. Place Table(1)": rate(0.5)},
                 "achievements": {"collect_wood": rate(0.9), "place_table": rate(0.5)},
+                "ends": {"success": 4, "death (energy)": 3, "running": 1},
+                "deaths": {
+                    "count": 3,
+                    "asleep": 0.25,
+                    "length_mean": 412.0,
+                    "needs": {"food": 2.5, "drink": 3.0, "energy": 0.0},
+                },
             }
         )
     )
@@ -147,6 +154,8 @@ def test_sections_of_a_run_with_analysis(scalar_run):
     assert "Trained skills (library records)" in parts["config"]
     assert "<td>Collect Wood(2)</td>" in parts["config"] and "on target" in parts["config"]
     assert "goal: place_table" in parts["tables"] and "50.0" in parts["tables"]
+    assert "<td>death (energy)</td><td>3</td><td>37.5</td>" in parts["tables"]
+    assert "<td>mean energy left</td><td>0.0</td>" in parts["tables"]
     assert parts["curves"].count('src="data:image/png;base64,') == 2
     assert "<svg" in parts["skills"] and "1. Collect Wood ×2" in html.unescape(parts["skills"])
     assert "2. Place Table ×1" in html.unescape(parts["skills"]) and "marker-end" in parts["skills"]

@@ -22,7 +22,7 @@ from typing import Any
 from scalar.experiments.episode import BLOCK_PIXELS, baseline_episode, scalar_episode
 from scalar.experiments.report_analysis import corrections_html, reviews_html
 from scalar.experiments.report_curves import curve_pngs
-from scalar.experiments.report_html import img, markdown_html, note, pct, pre_json, table
+from scalar.experiments.report_html import img, markdown_html, note, pre_json, table
 from scalar.experiments.report_io import (
     Skip,
     esc,
@@ -30,6 +30,14 @@ from scalar.experiments.report_io import (
     plan_text,
     read_json,
     run_config,
+)
+from scalar.experiments.report_tables import (
+    cells_html,
+    eval_html,
+    records_html,
+    seed_status_html,
+    seeds_rates_html,
+    status_rows,
 )
 from scalar.experiments.rundir import write_text_atomic
 from scalar.experiments.skill_graph import skill_graph_svg
@@ -110,21 +118,17 @@ def hardware_html() -> str:
     return "<h3>Hardware (report machine)</h3>" + table(["", "value"], rows)
 
 
-def status_rows(status: dict) -> list[list[Any]]:
-    return [[k, v] for k, v in status.items() if not isinstance(v, dict | list)]
-
-
 def config_section(subject: Subject) -> str:
     path = subject.path
     if subject.kind == "experiment":
         parts = [
             ("experiment.json", lambda: pre_json(read_json(path / "experiment.json"))),
-            ("Cells (results.json)", lambda: _cells_html(path)),
+            ("Cells (results.json)", lambda: cells_html(path)),
         ]
     elif subject.kind == "seeds":
         parts = [
             ("seeds.json", lambda: pre_json(read_json(path / "seeds.json"))),
-            ("status.json per seed", lambda: _seed_status_html(path)),
+            ("status.json per seed", lambda: seed_status_html(path)),
         ]
     else:
         parts = [
@@ -135,75 +139,6 @@ def config_section(subject: Subject) -> str:
             parts.append(("Trained skills (library records)", lambda: records_html(path)))
     shown = [f"<h3>{esc(title)}</h3>{guarded(build)}" for title, build in parts]
     return "\n".join([*shown, guarded(hardware_html)])
-
-
-def records_html(run: Path) -> str:
-    """Each trained skill's frames, share of them on target, training success,
-    graduation, restarts, reward-only revisions and retrains, from the library (``scalar status`` prints it)."""
-    records = read_json(run / "library" / "meta.json").get("records")
-    if not isinstance(records, list):
-        raise Skip("library/meta.json: no records")
-    header = [
-        "skill",
-        "frames",
-        "on target",
-        "success",
-        "graduated",
-        "restarts",
-        "reward revisions",
-        "retrains",
-    ]
-    rows = []
-    for r in records:
-        if not isinstance(r, dict):
-            continue
-        share, rate = r.get("target_frame_fraction"), r.get("success_rate")
-        rows.append(
-            [
-                f"{r.get('skill')}({r.get('n')})",
-                f"{r['frames']:,}" if isinstance(r.get("frames"), int) else r.get("frames"),
-                f"{share:.0%}" if isinstance(share, int | float) else share,
-                f"{rate:.1%}" if isinstance(rate, int | float) else rate,
-                "yes" if r.get("graduated") else "no",
-                r.get("restarts", 0),
-                r.get("reshapes", 0),
-                r.get("retrains", 0),
-            ]
-        )
-    return table(header, rows)
-
-
-def _cells_html(path: Path) -> str:
-    cells = read_json(path / "results.json").get("cells", [])
-    rows = []
-    for cell in cells if isinstance(cells, list) else []:
-        if isinstance(cell, dict):
-            frames = cell.get("frames", {})
-            mean = frames.get("mean") if isinstance(frames, dict) else frames
-            rows.append(
-                [
-                    cell.get("key"),
-                    cell.get("kind"),
-                    cell.get("seeds"),
-                    mean,
-                    cell.get("wall_time_s"),
-                    cell.get("compilations"),
-                ]
-            )
-    return table(["cell", "kind", "seeds", "frames", "wall time (s)", "compilations"], rows)
-
-
-def _seed_status_html(path: Path) -> str:
-    rows = []
-    for run in sorted(path.glob("seed-*")):
-        try:
-            status = read_json(run / "status.json")
-        except Skip as err:
-            rows.append([run.name, str(err), "", "", ""])
-            continue
-        keys = ("state", "frames", "wall_time_s", "compilations")
-        rows.append([run.name, *(status.get(k, "—") for k in keys)])
-    return table(["seed", "state", "frames", "wall time (s)", "compilations"], rows)
 
 
 # -- 2. tables and curves ---------------------------------------------------------------
@@ -217,44 +152,8 @@ def tables_section(subject: Subject) -> str:
         return markdown_html(text)
     result = read_json(path / "eval.json")
     if result.get("kind") == "seeds":
-        return _seeds_rates_html(result)
+        return seeds_rates_html(result)
     return eval_html(result)
-
-
-def eval_html(result: dict) -> str:
-    rows = []
-    if isinstance(result.get("goal_success"), dict):
-        goal = result["goal_success"]
-        rows.append(
-            [f"goal: {result.get('goal', '?')}", pct(goal.get("rate")), pct(goal.get("se"))]
-        )
-    for group in ("step_success", "achievements"):
-        values = result.get(group)
-        for name, rate in (values if isinstance(values, dict) else {}).items():
-            if isinstance(rate, dict):
-                rows.append([f"{group}: {name}", pct(rate.get("rate")), pct(rate.get("se"))])
-    facts = [
-        [k, result[k]]
-        for k in ("policy", "episodes", "length_mean", "return_mean", "truncated")
-        if k in result
-    ]
-    return table(["", "value"], facts) + table(["rate", "success (%)", "SE (%)"], rows)
-
-
-def _seeds_rates_html(result: dict) -> str:
-    rows = []
-    for name, r in (result.get("rates") or {}).items():
-        if isinstance(r, dict):
-            ci = r.get("iqm_ci") or ["?", "?"]
-            per_seed = ", ".join(pct(v) for v in r.get("per_seed", []))
-            ci_text = f"[{pct(ci[0])}, {pct(ci[1])}]" if len(ci) == 2 else "—"
-            rows.append(
-                [name, pct(r.get("mean")), pct(r.get("se")), pct(r.get("iqm")), ci_text, per_seed]
-            )
-    head = f"{len(result.get('seeds', []))} seeds, {result.get('episodes_per_seed', '?')} episodes each; in %."
-    return f"<p>{esc(head)}</p>" + table(
-        ["rate", "mean", "SE", "IQM", "IQM 95% CI", "per seed"], rows
-    )
 
 
 def curves_section(subject: Subject) -> str:
