@@ -50,6 +50,9 @@ def scalar_run(tmp_path):
     (run / "metrics.jsonl").write_text("\n".join(lines) + '\n{"skill": "Pla')
     point = {"frames": 512, "goal_success": {"rate": 0.125, "se": 0.05}}
     point["step_success"] = {"1. Collect Wood(2)": {"rate": 0.75, "se": 0.1, "episodes": 8}}
+    point["ends"] = {"death (energy)": 5, "success": 1, "running": 2}
+    point["deaths"] = {"count": 5, "asleep": 0.2, "length_mean": 400.0}
+    point["deaths"]["needs"] = {"food": 3.0, "drink": 2.0, "energy": 0.0}
     (run / "evals.jsonl").write_text(json.dumps(point) + "\n")
     return run
 
@@ -65,6 +68,8 @@ def test_a_killed_run_says_so_and_how_to_continue_it(tmp_path):
     assert "mid-skill checkpoint at 728 frames: a resume goes on from there" in out
     assert "Collect Wood(2)" in out and "frames outside these records: 256" in out
     assert "goal success 12.5% ± 5.0%" in out and "1. Collect Wood(2) 75%" in out
+    assert "episodes ended: death (energy) 5, success 1, running 2" in out
+    assert "at death (mean): food 3.0, drink 2.0, energy 0.0, asleep 20%, 400 steps" in out
     data = json.loads(runner.invoke(app, ["status", str(run), "--json"]).output)
     assert data["holder"] is None and data["skills"][0]["restarts"] == 1
     assert data["now"]["skill_frames"] == 256 and data["notes"] == []

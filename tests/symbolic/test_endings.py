@@ -63,3 +63,14 @@ def test_no_deaths_and_no_success_flags():
     assert out == {"ends": {"running": 1, "timeout": 1}, "deaths": {"count": 0}}
     assert "at death" not in ends_text(out)
     assert ends_text({"achievements": {}}) is None  # an evaluation from before endings
+
+
+def test_a_damaged_record_gives_what_it_can_and_never_raises():
+    damaged = {
+        "ends": {"death (food)": 2, "timeout": "x", "running": None},
+        "deaths": {"count": 2, "needs": {"food": "?", "drink": 3}, "asleep": [1]},
+    }
+    assert ends_text(damaged) == "episodes ended: death (food) 2; at death (mean): drink 3.0"
+    assert ends_text({"ends": {"x": "y"}}) is None
+    assert ends_text({"ends": {"timeout": 1}, "deaths": "none"}) == "episodes ended: timeout 1"
+    assert ends_text({"ends": [1, 2]}) is None

@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from scalar.cli.common import fail
+from scalar.symbolic.endings import ends_text
 
 
 def status_cmd(
@@ -150,6 +151,9 @@ def print_status(s: dict, console: Console) -> None:
             top = sorted(rates.items(), key=lambda kv: -kv[1])[:5]
             line += "; " + ", ".join(f"{k} {v:.0%}" for k, v in top)
         console.print(line, soft_wrap=True, highlight=False)
+        ends = ends_text(ev)
+        if ends:
+            console.print(ends, soft_wrap=True, highlight=False)
     plans = s.get("plans")
     if plans:
         for label, key in (("goal plan with the starting KB", "start"), ("as trained", "trained")):

@@ -73,16 +73,30 @@ def episode_ends(
 
 
 def ends_text(result: dict) -> str | None:
-    """One line on how an evaluation's episodes ended, or None if it does not say."""
+    """One line on how an evaluation's episodes ended, or None if it does not say (an
+    evaluation from before endings were kept, or a damaged record: what is not a
+    number is left out)."""
     ends = result.get("ends")
-    if not ends:
+    if not isinstance(ends, dict):
         return None
-    text = "episodes ended: " + ", ".join(f"{k} {v}" for k, v in ends.items())
-    deaths = result.get("deaths") or {}
-    if deaths.get("count"):
-        needs = ", ".join(f"{k} {v:.1f}" for k, v in deaths["needs"].items())
-        text += (
-            f"; at death (mean): {needs}, asleep {deaths['asleep']:.0%},"
-            f" {deaths['length_mean']:.0f} steps"
-        )
+    counts = [f"{k} {v}" for k, v in ends.items() if _number(v)]
+    if not counts:
+        return None
+    text = "episodes ended: " + ", ".join(counts)
+    deaths = result.get("deaths")
+    deaths = deaths if isinstance(deaths, dict) else {}
+    needs = deaths.get("needs")
+    parts = (
+        [f"{k} {v:.1f}" for k, v in needs.items() if _number(v)] if isinstance(needs, dict) else []
+    )
+    if _number(deaths.get("asleep")):
+        parts.append(f"asleep {deaths['asleep']:.0%}")
+    if _number(deaths.get("length_mean")):
+        parts.append(f"{deaths['length_mean']:.0f} steps")
+    if parts and _number(deaths.get("count")) and deaths["count"] > 0:
+        text += "; at death (mean): " + ", ".join(parts)
     return text
+
+
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
