@@ -151,6 +151,12 @@ def train_cmd(
         help="A point of health regained pays back what losing it cost, as in Craftax's "
         "reward (off: losses only, how runs before it trained).",
     ),
+    reshape_keeps_expert: bool = typer.Option(
+        False,
+        "--reshape-keeps-expert/--reshape-resets-expert",
+        help="A revision of a skill's reward alone (survival shaping) trains on the same "
+        "expert, or (the default) a fresh one as a restart does.",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -188,6 +194,7 @@ def train_cmd(
         max_active,
         checkpoint_every,
         health_regain,
+        reshape_keeps_expert,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

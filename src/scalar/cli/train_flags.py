@@ -33,6 +33,7 @@ def scalar_config(
     max_active=None,
     checkpoint_every=None,
     health_regain=True,
+    reshape_keeps_expert=False,
 ):
     """Check ``scalar train``'s flags and resolve them into a TrainRunConfig; every bad
     value stops with one line (``fail``) before anything is created."""
@@ -127,6 +128,7 @@ def scalar_config(
             ephemeral_substitution=ephemeral_substitution,
             checkpoint_every=checkpoint_every,
             health_regain=health_regain,
+            reshape_keeps_expert=reshape_keeps_expert,
         )
         knowledge = load_run_kb(cfg)
         if knowledge.env != env:

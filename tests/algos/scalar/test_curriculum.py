@@ -243,8 +243,8 @@ def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp
     """The goal takes what remains of --total-frames; failure analysis does not wait for
     all of it to be spent: after each frames_per_skill of it below the failure threshold
     the goal is reviewed, and a revision starts its budget again with what then remains.
-    A revision of its reward alone (survival shaping) keeps the expert it trained and is
-    counted as a reshape, not a restart."""
+    A revision of its reward alone (survival shaping) is counted as a reshape, not a
+    restart, and by default trains a fresh expert, as a restart does."""
     analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
     total = FRAMES_PER_UPDATE * (2 + 6)  # Collect Wood's 2 updates, 6 left for the goal
     cfg = place_table_run(
@@ -260,7 +260,7 @@ def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp
     wood, table = library.records
     assert (table.skill, table.frames) == ("Place Table", 4 * FRAMES_PER_UPDATE)
     assert (table.restarts, table.reshapes) == (0, 1)
-    assert resets == []  # the shaped goal went on training the same expert
+    assert resets == [table.skill_id]  # reshape_keeps_expert is off by default
     saved = json.loads((run.path / "library" / "meta.json").read_text())
     assert saved["reshapes"] == {"Place Table": 1} and saved["restarts"] == {}
     assert load_library(run.path / "library").reshapes == saved["reshapes"]
@@ -295,9 +295,10 @@ class ShapeThenRefine:
         return Revision(shaped_for_survival(spec, "energy"), self.name, ("energy",))
 
 
-def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, resets):
+def test_reward_revisions_have_their_own_bound_and_can_keep_the_expert(tmp_path, resets):
     """Survival shaping does not spend the goal's restarts: the goal is shaped for two
-    needs (max_reshapes 2) on the same expert, then restarted with a fresh expert for a
+    needs (max_reshapes 2) on the same expert (``reshape_keeps_expert``), then restarted
+    with a fresh expert for a
     change of its operator text; a third need is refused by max_reshapes at each later
     review, logged, and the goal trains on to the end of its budget (a refused revision
     never ends a skill's training)."""
@@ -312,6 +313,7 @@ def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, res
         max_retrains=0,
         max_restarts=2,
         max_reshapes=2,
+        reshape_keeps_expert=True,
         analysis=analysis,
     )
     run = RunDir.create(tmp_path / "run", cfg.to_dict())
@@ -335,3 +337,32 @@ def test_reward_revisions_have_their_own_bound_and_keep_the_expert(tmp_path, res
     # food+drink -> every need (written as the bare weight)
     assert refused[0]["proposed"] == {"reward": {"survival": ["0.1 food+drink", "0.1"]}}
     assert run.status["state"] == "finished"
+
+
+def test_reshape_keeps_expert_is_recorded_and_older_configs_keep_their_meaning(tmp_path):
+    """Off by default and on the CLI; a config written with max_reshapes but before the
+    switch kept the expert on a reshape (cdb647a), one from before either restarted."""
+    from typer.testing import CliRunner
+
+    import scalar.cli.main as main_mod
+    from scalar.algos.scalar.run_config import TrainRunConfig
+    from scalar.cli.main import app
+
+    cfg = place_table_run(1).to_dict()
+    assert cfg["reshape_keeps_expert"] is False
+    assert TrainRunConfig.from_dict(cfg | {"reshape_keeps_expert": True}).reshape_keeps_expert
+    with pytest.raises(ValueError, match="reshape_keeps_expert must be true or false"):
+        TrainRunConfig.from_dict(cfg | {"reshape_keeps_expert": 1})
+    del cfg["reshape_keeps_expert"]
+    assert TrainRunConfig.from_dict(cfg).reshape_keeps_expert is True
+    del cfg["max_reshapes"]
+    assert TrainRunConfig.from_dict(cfg).reshape_keeps_expert is False
+    runs = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(main_mod, "_run_curriculum", lambda cfg, run: runs.append(cfg))
+        for flag in ([], ["--reshape-keeps-expert"]):
+            out = tmp_path / f"out{len(runs)}"
+            args = ["train", "--goal", "place_table", "--preset", "smoke", "--out", str(out)]
+            result = CliRunner().invoke(app, [*args, *flag])
+            assert result.exit_code == 0, result.output
+    assert [c.reshape_keeps_expert for c in runs] == [False, True]

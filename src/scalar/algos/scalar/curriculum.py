@@ -306,10 +306,11 @@ def train_scalar(
             kb = outcome.kb
             if outcome.target is not None:
                 runs[target.skill] = _SkillRun()  # a fresh budget (the goal: what remains)
-            if outcome.target is not None and not reward_only_change(
-                trained_spec, outcome.target.spec
+            if outcome.target is not None and not (
+                cfg.reshape_keeps_expert and reward_only_change(trained_spec, outcome.target.spec)
             ):
-                # discard the partly trained policy: fresh expert, same shapes (no recompile)
+                # discard the partly trained policy: fresh expert, same shapes (no
+                # recompile); a reward-only revision too, unless reshape_keeps_expert
                 key, sub = jax.random.split(key)
                 params = learner.net.reset_expert(state.params, sub, ids[target.skill])
                 state = state.replace(params=params)

@@ -39,10 +39,16 @@ class TrainRunConfig:
     max_restarts: int = 3
     """Refinements (restarts) allowed per skill before its spec is kept as is."""
     max_reshapes: int = 3
-    """Revisions of a skill's reward alone (survival shaping) allowed per skill. They
-    keep its expert and do not count against ``max_restarts``: the operator is the same,
-    and discarding an expert that has learnt to stay alive for a change of what it is
-    paid for throws that away (one per need, so three cover Classic's)."""
+    """Revisions of a skill's reward alone (survival shaping) allowed per skill. They do
+    not count against ``max_restarts`` (one per need, so three cover Classic's): spent
+    restarts kept a need out of Eat Plant's reward in runs/eat-plant-rs."""
+    reshape_keeps_expert: bool = False
+    """A reward-only revision trains on with the skill's expert (True) or a fresh one
+    (False, as a restart does). Measured on Eat Plant (2026-12-21): with food shaping
+    on a kept expert eat_cow stayed at 0-1% for the 3M frames after it (runs/
+    eat-plant-m12b) where a fresh expert shaped the same way ate cows in 78% of fresh
+    episodes 2.6M frames later (runs/eat-plant-rs). An expert trained without the need
+    has learnt to wander away from what restores it."""
     max_retrains: int = 1
     """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
     whose analysis changes nothing, trains this many more
@@ -121,12 +127,15 @@ class TrainRunConfig:
             ephemeral_substitution=_flag(d, "ephemeral_substitution"),
             # and one written before health_regain existed trained on losses only
             health_regain=_flag(d, "health_regain"),
+            # one written with max_reshapes and before this switch kept the expert
+            reshape_keeps_expert=_flag(d, "reshape_keeps_expert", "max_reshapes" in d),
         )
 
 
-def _flag(d: dict, name: str) -> bool:
-    """A switch of config.json; absent (a config from before it existed): off."""
-    value = d.get(name, False)
+def _flag(d: dict, name: str, absent: bool = False) -> bool:
+    """A switch of config.json; ``absent`` (off unless given) for a config from before
+    it existed."""
+    value = d.get(name, absent)
     if not isinstance(value, bool):
         raise TypeError(f"{name} must be true or false, got {value!r}")
     return value
