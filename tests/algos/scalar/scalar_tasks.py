@@ -41,3 +41,25 @@ def place_table_run(updates_per_skill: int, max_plan: int = 16, **fields):
         frames_per_skill=FRAMES_PER_UPDATE * updates_per_skill,
         **{"analysis": AnalysisConfig(enabled=False), **fields},
     )
+
+
+def configs_of_train(tmp_path: Path, *flag_sets: list[str]) -> list[tuple[dict, object]]:
+    """``scalar train --goal place_table --preset smoke`` with each of ``flag_sets``,
+    stopped before training: (config.json as written, the TrainRunConfig) per set."""
+    import json
+
+    import pytest
+    from typer.testing import CliRunner
+
+    import scalar.cli.main as main_mod
+
+    runs, out = [], []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(main_mod, "_run_curriculum", lambda cfg, run: runs.append(cfg))
+        for i, flags in enumerate(flag_sets):
+            where = tmp_path / f"out{i}"
+            args = ["train", "--goal", "place_table", "--preset", "smoke", "--out", str(where)]
+            result = CliRunner().invoke(main_mod.app, [*args, *flags])
+            assert result.exit_code == 0, result.output
+            out.append(json.loads((where / "config.json").read_text()))
+    return list(zip(out, runs, strict=True))

@@ -6,7 +6,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import pytest
-from scalar_tasks import FRAMES_PER_UPDATE, place_table_run
+from scalar_tasks import FRAMES_PER_UPDATE, configs_of_train, place_table_run
 
 from scalar.algos.ppo_trxl import TRXL_SMOKE
 from scalar.algos.scalar.curriculum import train_scalar
@@ -342,11 +342,7 @@ def test_reward_revisions_have_their_own_bound_and_can_keep_the_expert(tmp_path,
 def test_reshape_keeps_expert_is_recorded_and_older_configs_keep_their_meaning(tmp_path):
     """Off by default and on the CLI; a config written with max_reshapes but before the
     switch kept the expert on a reshape (cdb647a), one from before either restarted."""
-    from typer.testing import CliRunner
-
-    import scalar.cli.main as main_mod
     from scalar.algos.scalar.run_config import TrainRunConfig
-    from scalar.cli.main import app
 
     cfg = place_table_run(1).to_dict()
     assert cfg["reshape_keeps_expert"] is False
@@ -357,12 +353,6 @@ def test_reshape_keeps_expert_is_recorded_and_older_configs_keep_their_meaning(t
     assert TrainRunConfig.from_dict(cfg).reshape_keeps_expert is True
     del cfg["max_reshapes"]
     assert TrainRunConfig.from_dict(cfg).reshape_keeps_expert is False
-    runs = []
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(main_mod, "_run_curriculum", lambda cfg, run: runs.append(cfg))
-        for flag in ([], ["--reshape-keeps-expert"]):
-            out = tmp_path / f"out{len(runs)}"
-            args = ["train", "--goal", "place_table", "--preset", "smoke", "--out", str(out)]
-            result = CliRunner().invoke(app, [*args, *flag])
-            assert result.exit_code == 0, result.output
-    assert [c.reshape_keeps_expert for c in runs] == [False, True]
+    made = configs_of_train(tmp_path, [], ["--reshape-keeps-expert"])
+    assert [c.reshape_keeps_expert for _, c in made] == [False, True]
+    assert [saved["reshape_keeps_expert"] for saved, _ in made] == [False, True]

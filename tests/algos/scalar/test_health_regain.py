@@ -3,15 +3,11 @@ the authors' ``health_penalty``); runs made before it keep training on losses on
 
 from __future__ import annotations
 
-import json
-
 import pytest
-from scalar_tasks import place_table_run
-from typer.testing import CliRunner
+from scalar_tasks import configs_of_train, place_table_run
 
 import scalar.algos.scalar.curriculum as curriculum
 from scalar.algos.scalar.run_config import TrainRunConfig
-from scalar.cli.main import app
 from scalar.experiments.rundir import RunDir
 
 
@@ -42,16 +38,6 @@ def test_the_flag_is_recorded_and_an_older_config_resumes_on_losses_only(tmp_pat
         TrainRunConfig.from_dict(cfg | {"health_regain": "no"})
     del cfg["health_regain"]
     assert TrainRunConfig.from_dict(cfg).health_regain is False
-    runner = CliRunner()
-    import scalar.cli.main as main_mod
-
-    runs = []
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(main_mod, "_run_curriculum", lambda cfg, run: runs.append(cfg))
-        for flag in ([], ["--no-health-regain"]):
-            out = tmp_path / f"out{len(runs)}"
-            args = ["train", "--goal", "place_table", "--preset", "smoke", "--out", str(out)]
-            result = runner.invoke(app, [*args, *flag])
-            assert result.exit_code == 0, result.output
-            assert json.loads((out / "config.json").read_text())["health_regain"] is (not flag)
-    assert [c.health_regain for c in runs] == [True, False]
+    made = configs_of_train(tmp_path, [], ["--no-health-regain"])
+    assert [saved["health_regain"] for saved, _ in made] == [True, False]
+    assert [c.health_regain for _, c in made] == [True, False]
