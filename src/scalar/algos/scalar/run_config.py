@@ -44,11 +44,10 @@ class TrainRunConfig:
     restarts kept a need out of Eat Plant's reward in runs/eat-plant-rs."""
     reshape_keeps_expert: bool = False
     """A reward-only revision trains on with the skill's expert (True) or a fresh one
-    (False, as a restart does). Measured on Eat Plant (2026-12-21): with food shaping
-    on a kept expert eat_cow stayed at 0-1% for the 3M frames after it (runs/
-    eat-plant-m12b) where a fresh expert shaped the same way ate cows in 78% of fresh
-    episodes 2.6M frames later (runs/eat-plant-rs). An expert trained without the need
-    has learnt to wander away from what restores it."""
+    (False: as any revision does, the paper's "a changed skill restarts"). Measured on
+    Eat Plant with food shaping alone (2026-12-21, seed 0), neither taught eating within
+    2.6-3M frames: eat_cow 0-1% of fresh episodes with the kept expert (runs/
+    eat-plant-m12b) and with a fresh one (runs/eat-plant-m12c)."""
     max_retrains: int = 1
     """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
     whose analysis changes nothing, trains this many more
