@@ -56,6 +56,24 @@ def test_success_then_death_then_unfinished():
     assert len(unfinished) == 1 and unfinished[0].length == 8
 
 
+def test_a_death_names_the_need_that_ran_out_first():
+    """Food and drink both at 0 when the agent dies: thirst came first, so it is named
+    (in NEEDS order it would read food, and hide the thirst)."""
+    t = trace()
+    food, drink = REGISTRY.index("intrinsic:food"), REGISTRY.index("intrinsic:drink")
+    t["z_next"][2:, 0, drink] = 0
+    t["z"][3:, 0, drink] = 0
+    t["z_next"][4:, 0, food] = 0
+    t["z"][5:, 0, food] = 0
+    t["z_next"][5, 0, HEALTH] = 0
+    t["done"][5, 0] = True
+    death = extract(t, REGISTRY, [("Eat Plant", 1)])[0][0]
+    assert death.outcome == "death" and death.death_cause == "drink"
+    t["z_next"][:, 0, food] = 0  # hungry from the start: food ran out first
+    t["z"][:, 0, food] = 0
+    assert extract(t, REGISTRY, [("Eat Plant", 1)])[0][0].death_cause == "food"
+
+
 def test_limit_keeps_the_first_successes():
     t = trace(horizon=6, envs=3)
     t["finished"][0, :] = True

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scalar.symbolic.endings import ends_text, episode_ends
+from scalar.symbolic.endings import ends_text, episode_ends, failure_cause, ran_out_order
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 REGISTRY = get_registry("classic")
@@ -52,6 +52,7 @@ def test_each_episode_gets_one_ending_and_deaths_say_what_was_left():
     assert deaths["asleep"] == 0.5  # the timeout's sleep is not a death's
     assert deaths["length_mean"] == (300 + 500 + 10 + 90) / 4
     assert deaths["needs"] == {"food": 4.0, "drink": 9.0, "energy": 4.5}
+    assert deaths["at_zero"] == {"food": 0.0, "drink": 0.0, "energy": 0.5}
     text = ends_text(out)
     assert text.startswith("episodes ended: death (energy) 2, death (health) 1")
     assert "energy 4.5" in text and "asleep 50%" in text and "225 steps" in text
@@ -74,3 +75,23 @@ def test_a_damaged_record_gives_what_it_can_and_never_raises():
     assert ends_text({"ends": {"x": "y"}}) is None
     assert ends_text({"ends": {"timeout": 1}, "deaths": "none"}) == "episodes ended: timeout 1"
     assert ends_text({"ends": [1, 2]}) is None
+
+
+def test_the_need_that_ran_out_first_is_named():
+    dead = {"intrinsic:health": 0.0, "intrinsic:food": 0.0, "intrinsic:drink": 0.0}
+    assert failure_cause(dead, {}) == ("death", "food")  # order unknown: NEEDS order
+    assert failure_cause(dead, {}, ("drink", "food")) == ("death", "drink")
+    # an order naming a need that is not at 0 passes over it
+    assert failure_cause(dead | {"intrinsic:drink": 2.0}, {}, ("drink", "food")) == (
+        "death",
+        "food",
+    )
+    food, drink, energy = (REGISTRY.index(f"intrinsic:{n}") for n in ("food", "drink", "energy"))
+    z = np.stack([z_row() for _ in range(8)])
+    z[3:, drink] = 0  # thirst first, at step 3
+    z[2:4, food] = 0  # hungry at 2, fed at 4, at 0 again from 6: it ran out at 6
+    z[6:, food] = 0
+    z[:, energy] = 0  # tired all along
+    assert ran_out_order(z, REGISTRY) == ("energy", "drink", "food")
+    z[-1, energy] = 1  # restored at the end: not out
+    assert ran_out_order(z, REGISTRY) == ("drink", "food")

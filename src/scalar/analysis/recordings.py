@@ -16,7 +16,7 @@ from functools import cache
 import numpy as np
 
 from scalar.analysis.trajectory import COUNTED_KINDS, Change, Execution
-from scalar.symbolic.endings import failure_cause
+from scalar.symbolic.endings import failure_cause, ran_out_order
 from scalar.symbolic.registry import FactorRegistry
 
 
@@ -86,7 +86,16 @@ def extract(
                         kept[key] += 1
                         out[p].append(
                             _execution(
-                                trace, env, start, t, success, steps[p], counted, closest, names
+                                trace,
+                                env,
+                                start,
+                                t,
+                                success,
+                                steps[p],
+                                counted,
+                                closest,
+                                names,
+                                registry,
                             )
                         )
                 start = None
@@ -108,6 +117,7 @@ def extract(
                     counted,
                     closest,
                     names,
+                    registry,
                     unfinished=True,
                 )
             )
@@ -115,7 +125,17 @@ def extract(
 
 
 def _execution(
-    trace, env, start, end, success, step, counted, closest, names, unfinished: bool = False
+    trace,
+    env,
+    start,
+    end,
+    success,
+    step,
+    counted,
+    closest,
+    names,
+    registry,
+    unfinished: bool = False,
 ) -> Execution:
     z, z_next, action = trace["z"], trace["z_next"], trace["action"]
     idx = np.asarray([f.index for f in counted])
@@ -139,7 +159,8 @@ def _execution(
     if unfinished:
         outcome = "unfinished"
     elif not success:
-        outcome, cause = failure_cause(z_end, nearest)
+        z_all = np.concatenate([z[rows, env][:1], z_next[rows, env]])
+        outcome, cause = failure_cause(z_end, nearest, ran_out_order(z_all, registry))
     return Execution(
         skill=step[0],
         n=int(step[1]),
