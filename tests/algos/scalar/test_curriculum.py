@@ -239,6 +239,60 @@ def test_a_goal_whose_rate_reached_the_threshold_is_not_failing_at_a_dip():
     assert tracker.peak == 0.01
 
 
+def test_a_goal_whose_rate_rises_below_the_threshold_is_learning():
+    """A segment whose success rate is above the segment's before is rising, however far
+    below the failure threshold: an attempt's first segment with any success, a later one
+    that beats it. Flat or falling is not; the peak's window plays no part."""
+    from scalar.algos.scalar.curriculum import SkillProgress
+
+    def segment(tracker, successes, attempts):
+        tracker.add(
+            {"target_successes": successes, "target_attempts": attempts, "frames": 1, "episodes": 1}
+        )
+
+    tracker = SkillProgress(window=2, min_attempts=100)
+    segment(tracker, 0, 500)
+    assert not tracker.rising  # no success yet: stuck
+    tracker.new_segment()
+    segment(tracker, 1, 400)
+    segment(tracker, 3, 600)
+    assert tracker.segment_rate == 4 / 1000 and tracker.rising  # 0 -> 0.4%
+    tracker.new_segment()
+    assert tracker.previous_rate == 4 / 1000 and not tracker.rising  # nothing yet
+    segment(tracker, 4, 1000)
+    assert not tracker.rising  # 0.4% again: flat
+    segment(tracker, 2, 200)
+    assert tracker.rising  # 6 of 1,200
+    tracker.new_segment()
+    segment(tracker, 1, 1000)
+    assert not tracker.rising  # falling
+    resumed = SkillProgress(**{k: v for k, v in vars(tracker).items() if "segment" not in k})
+    assert resumed.previous_rate == tracker.previous_rate  # a checkpoint's tracker
+
+
+def test_a_rising_goal_gets_no_mid_budget_failure_review(tmp_path, monkeypatch):
+    """The goal's mid-budget failure reviews are for a goal that is not learning: while
+    its segments' success rates rise, only the review at the end of its budget runs."""
+    from scalar.algos.scalar.curriculum import SkillProgress
+
+    monkeypatch.setattr(SkillProgress, "rising", property(lambda self: True))
+    analysis = AnalysisConfig(record_steps=32, max_rounds=1, failure_below=1.01)
+    total = FRAMES_PER_UPDATE * (2 + 6)
+    cfg = place_table_run(
+        2, total_frames=total, goal_success=1.01, max_retrains=0, analysis=analysis
+    )
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    analyst = ShapeGoalOnce("Place Table")
+    train_scalar(cfg, run, analyst=analyst)
+    goal = [
+        frames
+        for name, kind, frames in analyst.reviews
+        if (name, kind) == ("Place Table", "failure")
+    ]
+    assert goal == [6 * FRAMES_PER_UPDATE]  # at the end of its budget alone
+    assert run.status["frames"] == total and run.status["state"] == "finished"
+
+
 def test_a_failing_goal_is_reviewed_after_each_frames_per_skill_and_restarts(tmp_path, resets):
     """The goal takes what remains of --total-frames; failure analysis does not wait for
     all of it to be spent: after each frames_per_skill of it below the failure threshold

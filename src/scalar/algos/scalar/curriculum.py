@@ -238,12 +238,14 @@ def train_scalar(
                 and cfg.analysis.enabled
                 and skill_run.spent_updates < skill_run.budget
                 and tracker.peak < cfg.analysis.failure_below
+                and not tracker.rising
                 and _may_revise(target.skill, library, cfg)
             ):
                 # the goal takes what remains of --total-frames: it is reviewed for
                 # failure after each frames_per_skill of it that never reached the failure
-                # threshold, not only once all is spent (a goal whose rate reached it and
-                # dipped is learning: restarting it would discard that)
+                # threshold and whose success rate did not rise, not only once all is
+                # spent (a goal whose rate reached the threshold and dipped, or rose
+                # below it, is learning: restarting it would discard that)
                 context = {"success_rate": tracker.rate, "frames": frames}
                 outcome = analysis.on_failure(state, kb, steps, context)
                 if outcome.changed:

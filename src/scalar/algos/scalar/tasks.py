@@ -27,17 +27,41 @@ class SkillProgress:
     """The best windowed rate since ``new_segment`` (of windows with ``min_attempts``):
     a goal that reached the failure threshold in its last segment is learning, even if
     its noisy window sits below it at the review."""
+    segment_successes: float = 0.0
+    segment_attempts: float = 0.0
+    previous_rate: float = 0.0
+    """The success rate of the segment before this one (0 in an attempt's first)."""
 
     def add(self, metrics: dict) -> None:
         self.successes = (self.successes + [float(metrics["target_successes"])])[-self.window :]
         self.attempts = (self.attempts + [float(metrics["target_attempts"])])[-self.window :]
         self.frames = (self.frames + [float(metrics["frames"])])[-self.window :]
         self.episodes = (self.episodes + [float(metrics["episodes"])])[-self.window :]
+        self.segment_successes += float(metrics["target_successes"])
+        self.segment_attempts += float(metrics["target_attempts"])
         if self.count >= self.min_attempts:
             self.peak = max(self.peak, self.rate)
 
+    @property
+    def segment_rate(self) -> float:
+        """Successes per attempt since ``new_segment``."""
+        return self.segment_successes / self.segment_attempts if self.segment_attempts else 0.0
+
+    @property
+    def rising(self) -> bool:
+        """The segment's success rate is above the segment's before: a goal that has
+        begun to succeed, even far below the failure threshold, is learning, and a
+        failure review that revises it would restart what is learning. On
+        runs/eat-plant-m12d the goal's expert reached 0.8% training success (1.2% of
+        fresh episodes, 532 steps long) in its first segment after the energy shaping;
+        the review at the segment's end added a stone sword and restarted it, and the
+        next expert lived 171-211 steps."""
+        return self.segment_rate > self.previous_rate
+
     def new_segment(self) -> None:
         self.peak = 0.0
+        self.previous_rate = self.segment_rate
+        self.segment_successes = self.segment_attempts = 0.0
 
     @property
     def episode_length(self) -> float | None:
