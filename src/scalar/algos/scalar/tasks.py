@@ -55,7 +55,7 @@ class SkillProgress:
         runs/eat-plant-m12d the goal's expert reached 0.8% training success (1.2% of
         fresh episodes, 532 steps long) in its first segment after the energy shaping;
         the review at the segment's end added a stone sword and restarted it, and the
-        next expert lived 171-211 steps."""
+        next expert, from scratch on the longer plan, took 3M frames to succeed again."""
         return self.segment_rate > self.previous_rate
 
     def new_segment(self) -> None:
