@@ -210,15 +210,28 @@ def train_cmd(
 
 
 @app.command("resume")
-def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted run.")) -> None:
+def resume_cmd(
+    run_dir: Path = typer.Argument(..., help="An interrupted run."),
+    total_frames: int | None = typer.Option(
+        None,
+        "--total-frames",
+        help="Extend a finished SCALAR run to this many frames in all: its goal's expert "
+        "trains on, with a fresh budget and lr schedule over what the new total leaves.",
+    ),
+) -> None:
     """Continue an interrupted run from its latest checkpoint: a baseline's, or SCALAR's
-    mid-skill checkpoint (else its last completed skill)."""
+    mid-skill checkpoint (else its last completed skill). With --total-frames, extend a
+    finished SCALAR run whose goal is below goal_success."""
     from scalar.algos import entry
     from scalar.experiments.rundir import RunDir, RunDirError
     from scalar.experiments.seeds import is_seeds_dir
     from scalar.rl.algorithm import UnknownAlgorithmError
 
+    if total_frames is not None and total_frames < 1:
+        fail(f"--total-frames must be >= 1, got {total_frames}")
     if is_seeds_dir(run_dir):
+        if total_frames is not None:
+            fail(f"{run_dir}: --total-frames extends one run; extend each seed's run in it")
         from scalar.cli.seeds_cli import run_seeds
 
         return run_seeds(run_dir)
@@ -226,12 +239,35 @@ def resume_cmd(run_dir: Path = typer.Argument(..., help="An interrupted run.")) 
         run = RunDir.open(run_dir)
         config = run.config
         kind = entry(run.algo).kind
-        if run.status.get("state") == "finished":
-            fail(f"{run_dir} is already finished")
+        if total_frames is not None:
+            if kind != "skills":
+                fail(
+                    f"{run_dir}: --total-frames extends SCALAR runs; a baseline's lr schedule "
+                    "is fixed by the total it started with"
+                )
+            run.acquire()  # before the config changes: a live run is refused
+            config = _extended(run, config, total_frames)
+        elif run.status.get("state") == "finished":
+            fail(f"{run_dir} is already finished (--total-frames N extends a SCALAR run)")
         run.acquire()  # a live run (another process) is refused; a dead one resumes
         RESUME[kind](run, config)
     except (RunDirError, UnknownAlgorithmError) as err:
         fail(f"{run_dir}: cannot resume ({err})")
+
+
+def _extended(run, config: dict, total_frames: int) -> dict:
+    """config.json raised to ``total_frames`` (scalar.algos.scalar.extend), or exit 2."""
+    from scalar.algos.scalar.extend import extend_config, extension_refusal
+    from scalar.algos.scalar.run_config import TrainRunConfig
+
+    try:
+        refusal = extension_refusal(run, TrainRunConfig.from_dict(config), total_frames)
+    except ValueError as err:
+        refusal = str(err)
+    if refusal is not None:
+        run.release()
+        fail(f"{run.path}: cannot extend to {total_frames:,} frames: {refusal}")
+    return extend_config(run, total_frames)
 
 
 def _resume_baseline(run, config: dict) -> None:

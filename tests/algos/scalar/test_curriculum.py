@@ -188,22 +188,6 @@ def test_a_prerequisite_below_graduation_is_analysed_then_retrained_once(tmp_pat
         assert capped[0]["ends"].get("running", 0) == capped[0]["truncated"]
 
 
-@pytest.fixture
-def resets(monkeypatch) -> list[int]:
-    """The skill ids whose experts the run replaced (a spy on FCSkillNet.reset_expert)."""
-    from scalar.algos.scalar.network import FCSkillNet
-
-    seen: list[int] = []
-    real_reset = FCSkillNet.reset_expert
-
-    def spy(self, params, key, skill_id):
-        seen.append(skill_id)
-        return real_reset(self, params, key, skill_id)
-
-    monkeypatch.setattr(FCSkillNet, "reset_expert", spy)
-    return seen
-
-
 class ShapeGoalOnce:
     """Scripted analyst: the goal's first failure review turns survival shaping on."""
 

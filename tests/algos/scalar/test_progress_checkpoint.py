@@ -133,3 +133,45 @@ def test_a_damaged_checkpoint_stops_the_resume_and_is_kept(tmp_path):
             file.write_bytes(b"\0" * 16)
     with pytest.raises(CheckpointError, match="remove .*progress"):
         train_scalar(cfg, train_run)
+
+
+def test_an_extension_stopped_mid_way_resumes_from_its_checkpoint_exactly(tmp_path):
+    """scalar resume --total-frames, interrupted inside the goal's new stretch: the next
+    resume goes on from its mid-skill checkpoint, as the uninterrupted extension does."""
+    import shutil
+    from dataclasses import replace
+
+    from scalar.algos.scalar.extend import extend_config
+    from scalar.algos.scalar.run_config import TrainRunConfig
+
+    total = 2 * UPDATES * FRAMES_PER_UPDATE
+    cfg = _config(total_frames=total, goal_success=1.01)
+    base = RunDir.create(tmp_path / "base", cfg.to_dict())
+    train_scalar(cfg, base, [JsonlSink(base)])
+    base.release()
+    for name in ("whole", "cut"):
+        shutil.copytree(base.path, tmp_path / name)
+    whole, cut = RunDir.open(tmp_path / "whole"), RunDir.open(tmp_path / "cut")
+    more = TrainRunConfig.from_dict(extend_config(whole, total + UPDATES * FRAMES_PER_UPDATE))
+    extend_config(cut, more.total_frames)
+    expected = train_scalar(more, whole, [JsonlSink(whole)])
+    with pytest.raises(KeyboardInterrupt):  # the extension's 3rd update: checkpoint at 2
+        train_scalar(more, cut, [JsonlSink(cut)], progress=StopAfter(3))
+    meta = json.loads((progress_path(cut.path) / "meta.json").read_text())
+    assert (meta["skill"], meta["records"], meta["frames"]) == (
+        "Place Table",
+        2,
+        2 * FRAMES_PER_UPDATE,
+    )
+    assert meta["attempt_start_frames"] == total
+    seen = []
+    resumed = train_scalar(more, cut, [JsonlSink(cut)], progress=seen.append)
+    assert len(seen) == UPDATES - 2
+    same = jax.tree.map(np.array_equal, expected.params, resumed.params)
+    assert all(jax.tree.leaves(same))
+    timeless = [[replace(r, wall_time_s=0.0) for r in lib.records] for lib in (resumed, expected)]
+    assert timeless[0] == timeless[1]  # one goal record of both stretches, no more
+    assert resumed.records[-1].frames == 2 * UPDATES * FRAMES_PER_UPDATE
+    drop = ("sps",)
+    strip = [{k: v for k, v in r.items() if k not in drop} for r in _metrics(cut)]
+    assert strip == [{k: v for k, v in r.items() if k not in drop} for r in _metrics(whole)]

@@ -16,6 +16,7 @@ import numpy as np
 
 from scalar.algos.scalar.chain import PlanArrays
 from scalar.algos.scalar.evaluate import ScalarEvaluator
+from scalar.algos.scalar.extend import continued, extension
 from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
 from scalar.algos.scalar.library import Library, SkillRecord, load_library, save_library
 from scalar.algos.scalar.network import BackboneConfig
@@ -142,6 +143,13 @@ def train_scalar(
         runs = {k: _SkillRun(**v) for k, v in pending.runs.items()}
         retrains = dict(pending.retrains)
         key = jnp.asarray(pending.key, jnp.uint32)
+    # an extended run (scalar resume --total-frames): its goal trains on, the same expert
+    # with a fresh budget of what the new total leaves (scalar.algos.scalar.extend)
+    goal_name, carried = extension(cfg, library, kb, total_frames, learner.derived)
+    extending = carried is not None
+    if extending and pending is None:
+        runs[goal_name] = _SkillRun(analyzed=True)  # its first success was reviewed
+        state = state.replace(key=jax.random.fold_in(state.key, total_frames))  # new worlds
     budget_spent = False
     resumed = bool(library.records) or library.params is not None or pending is not None
     prior_wall = float(run.status.get("wall_time_s") or 0.0) if resumed else 0.0
@@ -167,7 +175,8 @@ def train_scalar(
         )
 
     while True:
-        index, steps, is_goal = next_task(kb, cfg.goal, library.trained, cfg.scalar.max_plan, merge)
+        trained = library.trained - {goal_name} if extending else library.trained
+        index, steps, is_goal = next_task(kb, cfg.goal, trained, cfg.scalar.max_plan, merge)
         if index is None:
             break
         target = steps[-1]
@@ -315,6 +324,10 @@ def train_scalar(
                 # recompile); a reward-only revision too, unless reshape_keeps_expert
                 key, sub = jax.random.split(key)
                 params = learner.net.reset_expert(state.params, sub, ids[target.skill])
+                if extending and target.skill == goal_name:
+                    # an extended goal restarts: its old record no longer describes it
+                    library.records = [r for r in library.records if r.skill != goal_name]
+                    extending, carried = False, None
                 state = state.replace(params=params)
             library.kb = kb.model_dump(mode="json")
             table = compile_skills(
@@ -327,22 +340,25 @@ def train_scalar(
             clear_progress(run.path)
             status("running")
             continue
-        library.records.append(
-            SkillRecord(
-                skill=target.skill,
-                skill_id=ids[target.skill],
-                n=target.n,
-                plan=[(s.skill, s.n) for s in steps],
-                frames=frames,
-                wall_time_s=time.perf_counter() - start,
-                success_rate=tracker.rate,
-                graduated=tracker.rate >= cfg.graduate_at,
-                target_frame_fraction=target_frames / max(frames, 1),
-                restarts=restarts.get(target.skill, 0),
-                retrains=retrains.get(target.skill, 0),
-                reshapes=library.reshapes.get(target.skill, 0),
-            )
+        record = SkillRecord(
+            skill=target.skill,
+            skill_id=ids[target.skill],
+            n=target.n,
+            plan=[(s.skill, s.n) for s in steps],
+            frames=frames,
+            wall_time_s=time.perf_counter() - start,
+            success_rate=tracker.rate,
+            graduated=tracker.rate >= cfg.graduate_at,
+            target_frame_fraction=target_frames / max(frames, 1),
+            restarts=restarts.get(target.skill, 0),
+            retrains=retrains.get(target.skill, 0),
+            reshapes=library.reshapes.get(target.skill, 0),
         )
+        if extending and target.skill == goal_name:  # its record: both stretches, or the last
+            library.records = [r for r in library.records if r.skill != goal_name]
+            record = continued(carried, record) if carried is not None else record
+            extending = False
+        library.records.append(record)
         library.params = jax.device_get(state.params)  # a host copy: updates donate state
         save_library(lib_path, library)
         clear_progress(run.path)
@@ -413,6 +429,7 @@ def _record(cfg, metrics, skill, steps, tracker, frames, total, start) -> dict:
     now = time.perf_counter()
     memory = {k: float(metrics[k]) for k in ("memory_restores", "masked_frac") if k in metrics}
     memory |= {k: int(metrics[k]) for k in RESERVE_COUNTERS if k in metrics}
+    memory |= {"lr": float(metrics["lr"])} if "lr" in metrics else {}  # its schedule
     return memory | {
         "skill": skill,
         "plan": [f"{s.skill}({s.n})" for s in steps],
