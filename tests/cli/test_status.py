@@ -73,6 +73,17 @@ def test_a_killed_run_says_so_and_how_to_continue_it(tmp_path):
     data = json.loads(runner.invoke(app, ["status", str(run), "--json"]).output)
     assert data["holder"] is None and data["skills"][0]["restarts"] == 1
     assert data["now"]["skill_frames"] == 256 and data["notes"] == []
+    assert data["extensions"] == []
+
+
+def test_an_extended_run_says_from_which_total(tmp_path):
+    run = scalar_run(tmp_path)
+    config = json.loads((run / "config.json").read_text())
+    raises = [{"from": 2000, "to": 4000, "at_frames": 1990}, {"to": "x"}, 7]
+    (run / "config.json").write_text(json.dumps(config | {"extensions": raises}))
+    out = " ".join(runner.invoke(app, ["status", str(run)]).output.split())
+    assert "frames: 856 of 4,000 (21.4%) (extended from 2,000 at 1,990)" in out
+    assert run_status(run)["extensions"] == [raises[0]]
 
 
 def test_a_checkpoint_of_an_older_library_is_not_where_a_resume_starts(tmp_path):

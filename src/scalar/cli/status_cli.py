@@ -84,6 +84,9 @@ def print_status(s: dict, console: Console) -> None:
     frames = f"frames: {_frames(s['frames'])}"
     if s.get("budget"):
         frames += f" of {_frames(s['budget'])} ({s['frames'] / s['budget']:.1%})"
+    for raised in s.get("extensions", []):
+        was = "its budgets" if raised["from"] is None else _frames(raised["from"])
+        frames += f" (extended from {was} at {_frames(raised['at_frames'])})"
     if s.get("frames_per_skill"):
         frames += f"; {_frames(s['frames_per_skill'])} per skill"
     if s.get("wall_time_s") is not None:

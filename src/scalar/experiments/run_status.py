@@ -96,6 +96,7 @@ def run_status(run_path: Path) -> dict[str, Any]:
         "frames": _number(status.get("frames")),
         "budget": _number(config.get("total_frames") if "goal" in config else config.get("frames")),
         "frames_per_skill": _number(config.get("frames_per_skill")),
+        "extensions": _extensions(config.get("extensions")),
         "wall_time_s": _number(status.get("wall_time_s")),
         "compilations": status.get("compilations"),
         "checkpoint_frames": None,
@@ -142,6 +143,19 @@ def _checkpoint(path: Path, records: list[dict] | None, notes: list[str]) -> int
         notes.append(f"progress/{why}")
         return None
     return start + frames if written == len(records or []) else None
+
+
+def _extensions(raises: Any) -> list[dict]:
+    """The totals ``scalar resume --total-frames`` raised (from, to, at which frames);
+    entries that are not of that shape are left out."""
+    if not isinstance(raises, list):
+        return []
+    keys = ("from", "to", "at_frames")
+    return [
+        {k: _number(r.get(k)) for k in keys}
+        for r in raises
+        if isinstance(r, dict) and _number(r.get("to")) is not None
+    ]
 
 
 def _number(value: Any) -> float | None:
