@@ -156,3 +156,33 @@ def test_sigkill_then_resume(algo, tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads((out / "eval.json").read_text())
     assert report["policy"] == f"{algo}@{12 * 8 * 16}" and report["episodes"] == 2
+
+
+@pytest.mark.parametrize("algo", ["ppo-fc", "pqn"])
+def test_a_finished_baseline_extended_follows_the_new_total(algo, tmp_path):
+    """scalar resume RUN --total-frames N on a finished baseline: it trains on from its
+    last checkpoint to N, its lr (and PQN's ε) on the schedule of a run configured for N
+    from the update it reached; config.json notes the raise."""
+    algorithm = get_algorithm(algo)
+    cfg = BaselineRunConfig(algo, EnvConfig("classic"), algorithm.preset("smoke"), frames=FRAMES)
+    run = RunDir.create(tmp_path / "run", cfg.to_dict())
+    train_baseline(cfg, run, sinks=[_Jsonl(run)])
+    run.release()
+    first = run.read_metrics()
+    for frames, why in [(FRAMES, "has finished its"), (FRAMES - 1, "is not above the")]:
+        result = runner.invoke(app, ["resume", str(run.path), "--total-frames", str(frames)])
+        assert result.exit_code == 2 and why in result.output, result.output
+    result = runner.invoke(app, ["resume", str(run.path), "--total-frames", str(2 * FRAMES)])
+    assert result.exit_code == 0, result.output
+    status, metrics = run.status, run.read_metrics()
+    assert (status["state"], status["frames"], status["update"]) == ("finished", 2 * FRAMES, 24)
+    assert [r["update"] for r in metrics] == list(range(1, 25)) and metrics[:12] == first
+    config = json.loads((run.path / "config.json").read_text())
+    assert config["frames"] == 2 * FRAMES and config["derived"]["num_updates"] == 24
+    assert config["extensions"] == [{"from": FRAMES, "to": 2 * FRAMES, "at_frames": FRAMES}]
+    lr = [r["train"]["lr"] for r in metrics]
+    base = lr[0]  # update 1's, at step 0; update k's is base * (1 - (k - 1) / horizon)
+    assert lr[11] == pytest.approx(base * (1 - 11 / 12), rel=1e-5)
+    assert lr[12] == pytest.approx(base * (1 - 12 / 24), rel=1e-5)
+    assert lr[23] == pytest.approx(base * (1 - 23 / 24), rel=1e-5)
+    assert run.latest_checkpoint().name == "00000024"

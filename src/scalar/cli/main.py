@@ -215,13 +215,14 @@ def resume_cmd(
     total_frames: int | None = typer.Option(
         None,
         "--total-frames",
-        help="Extend a finished SCALAR run to this many frames in all: its goal's expert "
-        "trains on, with a fresh budget and lr schedule over what the new total leaves.",
+        help="Extend a finished run to this many frames in all. SCALAR: its goal's expert "
+        "trains on, with a fresh budget and lr schedule over what the new total leaves; "
+        "a baseline: its schedules follow the new total from the update it reached.",
     ),
 ) -> None:
     """Continue an interrupted run from its latest checkpoint: a baseline's, or SCALAR's
     mid-skill checkpoint (else its last completed skill). With --total-frames, extend a
-    finished SCALAR run whose goal is below goal_success."""
+    finished run (a SCALAR run whose goal is below goal_success, or a baseline)."""
     from scalar.algos import entry
     from scalar.experiments.rundir import RunDir, RunDirError
     from scalar.experiments.seeds import is_seeds_dir
@@ -240,22 +241,17 @@ def resume_cmd(
         config = run.config
         kind = entry(run.algo).kind
         if total_frames is not None:
-            if kind != "skills":
-                fail(
-                    f"{run_dir}: --total-frames extends SCALAR runs; a baseline's lr schedule "
-                    "is fixed by the total it started with"
-                )
             run.acquire()  # before the config changes: a live run is refused
-            config = _extended(run, config, total_frames)
+            config = EXTEND[kind](run, config, total_frames)
         elif run.status.get("state") == "finished":
-            fail(f"{run_dir} is already finished (--total-frames N extends a SCALAR run)")
+            fail(f"{run_dir} is already finished (--total-frames N extends it)")
         run.acquire()  # a live run (another process) is refused; a dead one resumes
         RESUME[kind](run, config)
     except (RunDirError, UnknownAlgorithmError) as err:
         fail(f"{run_dir}: cannot resume ({err})")
 
 
-def _extended(run, config: dict, total_frames: int) -> dict:
+def _extended_scalar(run, config: dict, total_frames: int) -> dict:
     """config.json raised to ``total_frames`` (scalar.algos.scalar.extend), or exit 2."""
     from scalar.algos.scalar.extend import extend_config, extension_refusal
     from scalar.algos.scalar.run_config import TrainRunConfig
@@ -264,10 +260,32 @@ def _extended(run, config: dict, total_frames: int) -> dict:
         refusal = extension_refusal(run, TrainRunConfig.from_dict(config), total_frames)
     except ValueError as err:
         refusal = str(err)
+    _refuse_extension(run, total_frames, refusal)
+    return extend_config(run, total_frames)
+
+
+def _extended_baseline(run, config: dict, total_frames: int) -> dict:
+    """config.json with ``frames`` raised to ``total_frames``, or exit 2: the baseline's
+    schedules then follow the new total from the update it reached."""
+    from dataclasses import replace
+
+    from scalar.experiments.baseline import BaselineRunConfig
+    from scalar.experiments.extend import budget_refusal, raise_budget
+
+    try:
+        cfg = BaselineRunConfig.from_dict(config)
+        refusal = budget_refusal(run, cfg.frames, total_frames)
+    except ValueError as err:
+        refusal = str(err)
+    _refuse_extension(run, total_frames, refusal)
+    rewritten = replace(cfg, frames=total_frames).to_dict()
+    return raise_budget(run, "frames", total_frames, rewritten)
+
+
+def _refuse_extension(run, total_frames: int, refusal: str | None) -> None:
     if refusal is not None:
         run.release()
         fail(f"{run.path}: cannot extend to {total_frames:,} frames: {refusal}")
-    return extend_config(run, total_frames)
 
 
 def _resume_baseline(run, config: dict) -> None:
@@ -296,6 +314,8 @@ def _resume_scalar(run, config: dict) -> None:
 
 RESUME = {"baseline": _resume_baseline, "skills": _resume_scalar}
 """How a run of each registry kind resumes."""
+EXTEND = {"baseline": _extended_baseline, "skills": _extended_scalar}
+"""How each kind's config takes a raised frame budget (``resume --total-frames``)."""
 
 
 def _register_commands() -> None:

@@ -173,7 +173,9 @@ def _resume_point(run: RunDir, state) -> tuple[Any, int]:
         return state, 0
     meta = read_meta(ckpt)
     restored = restore_into(state.replace(runner=None), read_item(ckpt, "state"), str(ckpt))
-    return restored.replace(runner=state.runner), int(meta["update"])
+    # the horizon the schedules anneal over is the config's: a run extended past the
+    # total it was checkpointed with (scalar resume --total-frames) follows the new one
+    return restored.replace(runner=state.runner, horizon=state.horizon), int(meta["update"])
 
 
 def train_baseline(

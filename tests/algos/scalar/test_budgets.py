@@ -96,6 +96,7 @@ def test_resume_total_frames_raises_the_config_or_refuses_in_one_line(tmp_path, 
     monkeypatch.setattr(main_mod, "_run_curriculum", lambda cfg, run: seen.append(cfg))
     for frames, message in [
         (total - PER_UPDATE, "is not above the"),
+        (total, "has finished its"),
         ("-5", "--total-frames must be >= 1"),
     ]:
         result = runner.invoke(main_mod.app, ["resume", str(path), "--total-frames", str(frames)])
@@ -107,7 +108,8 @@ def test_resume_total_frames_raises_the_config_or_refuses_in_one_line(tmp_path, 
     assert json.loads((path / "config.json").read_text())["total_frames"] == 2 * total
     baseline = tmp_path / "baseline"
     baseline.mkdir()
-    (baseline / "config.json").write_text(json.dumps({"algo": "ppo_fc"}))
+    (baseline / "config.json").write_text(json.dumps({"algo": "ppo_fc"}))  # no env, no frames
     (baseline / "status.json").write_text(json.dumps({"state": "finished", "frames": 10}))
     result = runner.invoke(main_mod.app, ["resume", str(baseline), "--total-frames", "99"])
-    assert result.exit_code == 2 and "extends SCALAR runs" in result.output, result.output
+    assert result.exit_code == 2 and "cannot extend to 99 frames" in result.output
+    assert "extensions" not in json.loads((baseline / "config.json").read_text())

@@ -11,9 +11,7 @@ as Algorithm 1's bounded retrain of a skill below graduation does. Its record
 then counts the frames of both stretches. A goal that reached ``goal_success`` is done;
 a run whose budget ran out before the goal trained goes on to train it.
 
-The run's config.json holds the new total (so that a later plain ``scalar resume``
-continues the extension) and, in ``extensions``, each raise: from which total, at how
-many frames.
+config.json takes the new total and notes the raise (``scalar.experiments.extend``).
 """
 
 from __future__ import annotations
@@ -22,7 +20,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from scalar.algos.scalar.library import Library, SkillRecord
-from scalar.experiments.rundir import RunDir, write_json_atomic
+from scalar.experiments.extend import budget_refusal, raise_budget
+from scalar.experiments.rundir import RunDir
 from scalar.planner import plan as make_plan
 from scalar.rl.checkpoint import CheckpointError, read_meta
 from scalar.skills import KnowledgeBase, parse_kb
@@ -60,17 +59,9 @@ def goal_skill(kb: KnowledgeBase, goal: str, merge: bool) -> str:
 def extension_refusal(run: RunDir, cfg, total_frames: int) -> str | None:
     """Why ``run`` (its config parsed as ``cfg``) cannot be extended to ``total_frames``
     (None: it can)."""
-    status = run.status
-    if total_frames == cfg.total_frames:
-        return None  # the total it has: a plain resume
-    if status.get("state") != "finished":
-        done = f"{cfg.total_frames:,} frames" if cfg.total_frames else "its budgets"
-        return f"it is not finished; resume it to its end ({done}) first, then extend it"
-    spent = status.get("frames")
-    if not isinstance(spent, int) or isinstance(spent, bool):
-        return "its status.json records no frame count"
-    if total_frames <= spent:
-        return f"--total-frames {total_frames:,} is not above the {spent:,} frames it has spent"
+    refusal = budget_refusal(run, cfg.total_frames, total_frames)
+    if refusal is not None or run.status.get("state") != "finished":
+        return refusal
     library = Path(run.path) / "library"
     if not library.exists():
         return None  # no skill trained yet: the run trains from the start
@@ -88,14 +79,5 @@ def extension_refusal(run: RunDir, cfg, total_frames: int) -> str | None:
 
 
 def extend_config(run: RunDir, total_frames: int) -> dict:
-    """Raise the run's total in config.json (atomically), noting the raise; the config."""
-    config = run.config
-    old = config.get("total_frames")
-    if total_frames == old:
-        return config
-    raises = config.get("extensions")
-    raises = list(raises) if isinstance(raises, list) else []
-    raises.append({"from": old, "to": total_frames, "at_frames": run.status.get("frames")})
-    config = {**config, "total_frames": total_frames, "extensions": raises}
-    write_json_atomic(Path(run.path) / "config.json", config)
-    return config
+    """Raise the run's ``total_frames`` in config.json; the config."""
+    return raise_budget(run, "total_frames", total_frames)
