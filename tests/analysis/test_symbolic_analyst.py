@@ -9,7 +9,7 @@ from scalar.analysis.symbolic_analyst import SymbolicAnalyst, dominant_cause
 from scalar.analysis.trajectory import Change, Execution, render
 from scalar.skills import load_bundled_kb
 from scalar.skills.expressions import parse_count_expr
-from scalar.skills.schema import SURVIVAL_SHAPING, reward_of
+from scalar.skills.schema import SURVIVAL_DISCOUNT, SURVIVAL_SHAPING, reward_of
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
 
 REGISTRY = get_registry("classic")
@@ -315,7 +315,8 @@ def died_of(need: str, skill: str = "Eat Plant", count: int = 4):
 def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill):
     """The paper's failure prompt: no once-per-episode achievement (Eat Cow, Collect
     Drink) as a prerequisite against dying of a need; the skill learns to stay alive,
-    and its reward now pays for the need it died of, that one only (the skill restarts)."""
+    and its reward now pays for the need it died of, that one only, over a horizon
+    as long as a wait (SURVIVAL_DISCOUNT; the skill restarts)."""
     spec = KB.skill(skill)
     analyst = SymbolicAnalyst(REGISTRY)
     revision = analyst.review(spec, KB, evidence(skill, died_of(need, skill), "failure"))
@@ -327,17 +328,21 @@ def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill)
     assert after.survival_needs == (need,) and after.weighed_needs() == (need,)
     # restoring pays, the drain is not charged (charged, it taught Eat Plant to sleep)
     assert after.survival_drain == 0.0 and after.drain() == 0.0
+    assert before.discount is None and after.discount == SURVIVAL_DISCOUNT
     unshaped = after.model_copy(
-        update={"survival": 0.0, "survival_needs": None, "survival_drain": None}
+        update={"survival": 0.0, "survival_needs": None, "survival_drain": None, "discount": None}
     )
     assert unshaped == before  # nothing else changed
     # what RUN_DIR/specs, scalar history and the report show
-    assert spec_diff(spec, revision.spec) == {"reward": {"survival": ["0", f"0.1 {need}"]}}
+    assert spec_diff(spec, revision.spec) == {
+        "reward": {"survival": ["0", f"0.1 {need}"], "discount": [None, SURVIVAL_DISCOUNT]}
+    }
     assert revision.details["cause"] == f"death ({need})"
     assert revision.reasons[0] == f"dominant failure: death ({need}) in 100% of 4 failures"
     assert "once-per-episode" in revision.reasons[1]
     assert revision.reasons[2].startswith(f"reward.survival 0 -> 0.1 {need}")
     assert "drained" not in revision.reasons[2]
+    assert revision.reasons[3].startswith("reward.discount run's -> 0.997")
     # reviewed again with the shaping on: unchanged, and it says why
     again = analyst.review(revision.spec, KB, evidence(skill, died_of(need, skill), "failure"))
     assert again is not None and again.spec == revision.spec
@@ -350,11 +355,38 @@ def test_death_by_a_need_rewards_that_need_and_adds_no_prerequisite(need, skill)
     assert set(weighed) == {need, other} and list(weighed) == sorted(weighed, key=NEEDS.index)
     assert reward_of(more.spec).drain() == 0.0
     assert reward_of(more.spec).survival == SURVIVAL_SHAPING
+    assert reward_of(more.spec).discount == SURVIVAL_DISCOUNT
+    assert "discount" not in spec_diff(revision.spec, more.spec).get("reward", {})
     # all three named: stored as the default (absent), which weighs every need
     third = next(n for n in ("food", "drink", "energy") if n not in (need, other))
     last = analyst.review(more.spec, KB, evidence(skill, died_of(third, skill), "failure"))
     assert reward_of(last.spec).survival_needs is None
     assert reward_of(last.spec).weighed_needs() == NEEDS
+
+
+def test_a_skill_shaped_without_the_discount_gets_it_and_a_higher_one_stays():
+    """A skill already paid for the need it died of (shaped before reward.discount, or
+    by hand) has its discount raised alone; one with a longer horizon keeps it."""
+    base = KB.skill("Eat Plant")
+    shaped = base.model_copy(
+        update={
+            "reward": reward_of(base).model_copy(update={"survival": 0.1, "survival_drain": 0.0})
+        }
+    )
+    analyst = SymbolicAnalyst(REGISTRY)
+    revision = analyst.review(shaped, KB, evidence("Eat Plant", died_of("energy"), "failure"))
+    assert revision is not None and revision.spec != shaped
+    assert reward_of(revision.spec).discount == SURVIVAL_DISCOUNT
+    assert reward_of(revision.spec).model_copy(update={"discount": None}) == reward_of(shaped)
+    assert spec_diff(shaped, revision.spec) == {"reward": {"discount": [None, SURVIVAL_DISCOUNT]}}
+    assert [r for r in revision.reasons if r.startswith("reward.")] == [
+        "reward.discount run's -> 0.997: staying alive pays at the end of the wait"
+    ]
+    longer = shaped.model_copy(
+        update={"reward": reward_of(shaped).model_copy(update={"discount": 0.999})}
+    )
+    kept = analyst.review(longer, KB, evidence("Eat Plant", died_of("energy"), "failure"))
+    assert kept is not None and kept.spec == longer and "already" in kept.reasons[-1]
 
 
 def place_plant(planted: bool):

@@ -13,7 +13,7 @@ from scalar.llm.fake import ScriptedProvider
 from scalar.llm.llm_analyst import LLMAnalyst
 from scalar.skills.expressions import CountExpr
 from scalar.skills.kb import load_bundled_kb
-from scalar.skills.schema import SURVIVAL_SHAPING, reward_of
+from scalar.skills.schema import SURVIVAL_DISCOUNT, SURVIVAL_SHAPING, reward_of
 from scalar.symbolic.registry import get_registry
 
 REGISTRY = get_registry("classic")
@@ -226,3 +226,5 @@ def test_an_llm_answer_to_death_by_a_need_shapes_the_reward(kb, learn) -> None:
     # the need comes from the recorded deaths, as the symbolic analyst has it
     assert reward_of(revision.spec).survival_needs == ("drink",)
     assert f"reward.survival 0 -> {SURVIVAL_SHAPING:g} drink" in revision.reasons
+    assert reward_of(revision.spec).discount == SURVIVAL_DISCOUNT  # the wait's horizon
+    assert f"reward.discount run's -> {SURVIVAL_DISCOUNT:g}" in revision.reasons

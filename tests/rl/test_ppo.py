@@ -16,8 +16,9 @@ def gae_reference(rewards, values, dones, last_value, gamma, lam):
         for t in reversed(range(T)):
             next_v = last_value[n] if t == T - 1 else values[t + 1, n]
             nonterminal = 1.0 - dones[t, n]
-            delta = rewards[t, n] + gamma * next_v * nonterminal - values[t, n]
-            running = delta + gamma * lam * nonterminal * running
+            g = gamma[t, n] if np.ndim(gamma) else gamma
+            delta = rewards[t, n] + g * next_v * nonterminal - values[t, n]
+            running = delta + g * lam * nonterminal * running
             adv[t, n] = running
     return adv, adv + values
 
@@ -36,6 +37,33 @@ def test_gae_matches_python_loop(seed):
     ref_adv, ref_tgt = gae_reference(rewards, values, dones.astype(float), last, 0.97, 0.8)
     np.testing.assert_allclose(adv, ref_adv, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(tgt, ref_tgt, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_gae_with_a_discount_per_step_matches_python_loop(seed):
+    """SCALAR's skills may each have their own discount: step t discounts by its own."""
+    rng = np.random.default_rng(seed)
+    T, N = 19, 4
+    rewards, values = rng.normal(size=(T, N)), rng.normal(size=(T, N))
+    dones = rng.random((T, N)) < 0.15
+    last = rng.normal(size=N)
+    gamma = np.where(rng.random((T, N)) < 0.5, 0.99, 0.997)
+    adv, tgt = compute_gae(
+        jnp.asarray(rewards),
+        jnp.asarray(values),
+        jnp.asarray(dones),
+        jnp.asarray(last),
+        jnp.asarray(gamma, jnp.float32),
+        0.8,
+    )
+    ref_adv, ref_tgt = gae_reference(rewards, values, dones.astype(float), last, gamma, 0.8)
+    np.testing.assert_allclose(adv, ref_adv, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(tgt, ref_tgt, rtol=1e-5, atol=1e-5)
+    # not what one discount for all gives
+    uniform, _ = compute_gae(
+        jnp.asarray(rewards), jnp.asarray(values), jnp.asarray(dones), jnp.asarray(last), 0.99, 0.8
+    )
+    assert not np.allclose(adv, uniform, atol=1e-4)
 
 
 def test_gae_does_not_bootstrap_across_done():

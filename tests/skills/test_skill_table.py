@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from scalar.skills import SkillSpec, load_bundled_kb
-from scalar.skills.compile import compile_skills, skill_done, skill_reward
+from scalar.skills.compile import compile_skills, skill_done, skill_reward, step_discount
 from scalar.skills.reference import reference_done, reference_reward
 from scalar.skills.schema import RewardSpec, reward_of, survival_text
 from scalar.symbolic.registry import UNSEEN_DISTANCE, get_registry
@@ -243,6 +243,25 @@ def test_survival_needs_are_validated() -> None:
     for bad, words in ((["drink", "drink"], "twice"), (["sleep"], "sleep"), ([], "at least 1")):
         with pytest.raises(ValidationError, match=words):
             RewardSpec.model_validate({**reward, "survival": 0.1, "survival_needs": bad})
+
+
+def test_a_skill_discounts_its_steps_by_its_own_gamma_or_the_runs() -> None:
+    """reward.discount raises the acting skill's gamma; skills without one, padding
+    rows and ids outside the table take the run's, and a run's higher gamma stays."""
+    registry = get_registry("classic")
+    specs = list(load_bundled_kb("classic").skills)
+    plant = next(i for i, s in enumerate(specs) if s.skill_name == "Eat Plant")
+    own = reward_of(specs[plant]).model_copy(update={"discount": 0.997})
+    specs[plant] = specs[plant].model_copy(update={"reward": own})
+    table = compile_skills(specs, registry, max_skills=K_MAX)
+    ids = jnp.array([[plant, 0], [len(specs), -1], [K_MAX + 2, plant]])
+    gamma = np.asarray(step_discount(table, ids, jnp.float32(0.99)))
+    np.testing.assert_allclose(gamma, [[0.997, 0.99], [0.99, 0.99], [0.99, 0.997]], rtol=1e-6)
+    trxl = np.asarray(step_discount(table, ids, jnp.float32(0.999)))  # SCALAR-TRXL's
+    np.testing.assert_allclose(trxl, np.full((3, 2), 0.999), rtol=1e-6)
+    for bad in (0.5, 1.0, float("nan")):
+        with pytest.raises(ValidationError, match="discount"):
+            RewardSpec.model_validate({**own.model_dump(), "discount": bad})
 
 
 def test_padding_and_bad_ids() -> None:

@@ -114,7 +114,7 @@ def expression_like(old: CountExpr | None, value: float, n: int) -> CountExpr:
 
 def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
     """Per field, key -> [before, after] for every count that changed (and the reward's
-    survival weight, the one reward term analysis revises)."""
+    survival weight and discount, the reward terms analysis revises)."""
     out: dict[str, dict[str, list]] = {}
     for name in ("requirements", "consumption"):
         a, b = getattr(old, name), getattr(new, name)
@@ -134,6 +134,9 @@ def spec_diff(old: SkillSpec, new: SkillSpec) -> dict[str, dict[str, list]]:
     survival = [survival_text(reward_of(s)) for s in (old, new)]
     if survival[0] != survival[1]:
         out["reward"] = {"survival": survival}
+    discount = [reward_of(s).discount for s in (old, new)]
+    if discount[0] != discount[1]:
+        out.setdefault("reward", {})["discount"] = discount
     return out
 
 

@@ -23,7 +23,9 @@ out. Staying alive is learnt within the skill. What the analysis changes instead
 the skill's reward: ``reward.survival`` (SURVIVAL_SHAPING) pays each point of the need
 the agents died of restored, so that drinking (say) is rewarded when it happens rather
 than hundreds of steps later, when the skill's own success (a plant that ripens after
-600 steps) depends on it. The drain is not charged (``survival_drain`` 0): charged, it
+600 steps) depends on it; and ``reward.discount`` (SURVIVAL_DISCOUNT) lengthens the
+skill's horizon to about half such a wait, so that a death hundreds of steps ahead
+counts against what leads to it. The drain is not charged (``survival_drain`` 0): charged, it
 taught Eat Plant's agents to sleep, since food drains more slowly asleep. The skill
 restarts with it. Each later review that finds another need behind the deaths adds
 that need. All three at once would pay for every nap: measured on Eat Plant, agents
@@ -188,10 +190,24 @@ def survival_revision(
     if revised == spec:
         note = f"reward.survival already pays for {need} ({before}): the skill trains on"
         return Revision(spec, analyst, (header, SURVIVAL_NOTE, note), details)
-    change = f"reward.survival {before} -> {after}: each point of {need} restored pays"
-    if reward_of(revised).drain():  # a skill shaped before survival_drain existed
-        change += ", each point drained costs"
-    return Revision(revised, analyst, (header, SURVIVAL_NOTE, change), details)
+    changes = []
+    if before != after:
+        change = f"reward.survival {before} -> {after}: each point of {need} restored pays"
+        if reward_of(revised).drain():  # a skill shaped before survival_drain existed
+            change += ", each point drained costs"
+        changes.append(change)
+    old_discount, new_discount = reward_of(spec).discount, reward_of(revised).discount
+    if old_discount != new_discount:
+        changes.append(
+            f"reward.discount {discount_text(old_discount)} -> {new_discount:g}: "
+            "staying alive pays at the end of the wait"
+        )
+    return Revision(revised, analyst, (header, SURVIVAL_NOTE, *changes), details)
+
+
+def discount_text(discount: float | None) -> str:
+    """A spec's discount as analysis.jsonl writes it: ``run's`` when it has none."""
+    return "run's" if discount is None else f"{discount:g}"
 
 
 def _held_by_most(fails) -> set[str]:

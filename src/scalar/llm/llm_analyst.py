@@ -17,7 +17,12 @@ from typing import TYPE_CHECKING, Any
 
 from scalar.analysis.attribution import Attribution
 from scalar.analysis.revision import Evidence, Revision, apply_rules, provided_gains
-from scalar.analysis.symbolic_analyst import SymbolicAnalyst, death_need, failure_summary
+from scalar.analysis.symbolic_analyst import (
+    SymbolicAnalyst,
+    death_need,
+    discount_text,
+    failure_summary,
+)
 from scalar.analysis.trajectory import render_many
 from scalar.llm import context
 from scalar.llm.answers import FailureAnswer, SuccessAnswer
@@ -217,6 +222,9 @@ class LLMAnalyst:
         before, after = survival_text(reward_of(spec)), survival_text(reward_of(revised))
         if after != before:
             reasons.append(f"reward.survival {before} -> {after}")
+        discounts = reward_of(spec).discount, reward_of(revised).discount
+        if discounts[0] != discounts[1]:
+            reasons.append(f"reward.discount {discount_text(discounts[0])} -> {discounts[1]:g}")
         details: dict[str, Any] = {
             "template": template_id,
             "answer": answer.model_dump(mode="json"),

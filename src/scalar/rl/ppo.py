@@ -33,26 +33,29 @@ def compute_gae(
     values: jnp.ndarray,
     dones: jnp.ndarray,
     last_value: jnp.ndarray,
-    gamma: float,
+    gamma: float | jnp.ndarray,
     gae_lambda: float,
 ) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Generalised advantage estimates over a (T, ...) rollout.
 
     ``dones[t]`` marks that the episode ended with step t, so step t does not
-    bootstrap from ``values[t + 1]`` (which belongs to a new episode).
+    bootstrap from ``values[t + 1]`` (which belongs to a new episode). ``gamma`` is a
+    scalar, or one per step shaped like ``rewards`` (step t discounts what follows it
+    by its own: SCALAR's skills may each have theirs).
     Returns (advantages, targets), each shaped like ``rewards``.
     """
     next_values = jnp.concatenate([values[1:], last_value[None]], axis=0)
     not_done = 1.0 - dones.astype(jnp.float32)
+    gamma = jnp.broadcast_to(jnp.asarray(gamma, jnp.float32), rewards.shape)
     deltas = rewards + gamma * next_values * not_done - values
 
     def backward(carry, inputs):
-        delta, mask = inputs
-        carry = delta + gamma * gae_lambda * mask * carry
+        delta, mask, discount = inputs
+        carry = delta + discount * gae_lambda * mask * carry
         return carry, carry
 
     _, advantages = jax.lax.scan(
-        backward, jnp.zeros_like(last_value), (deltas, not_done), reverse=True
+        backward, jnp.zeros_like(last_value), (deltas, not_done, gamma), reverse=True
     )
     return advantages, advantages + values
 

@@ -4,8 +4,9 @@ Termination and reward are data. Each skill row holds up to C conditions
 ``z[factor] op a*n + b`` (op one of GE, LE, EQ; OP_NONE pads), a sparse reward
 (progress of one factor, or the edge of the termination), an optional dense
 factor times a coefficient <= 0.01, a health coefficient (a point of health lost costs
-it, a point regained pays it back) and survival
-coefficients on the needs restored and drained (food, drink, energy). The
+it, a point regained pays it back), survival
+coefficients on the needs restored and drained (food, drink, energy) and the
+skill's discount (the least gamma its steps get; 0: the run's). The
 table is padded to K rows with a ``valid`` mask, so adding, refining or
 reordering skills changes array *values*, never shapes: a jitted caller that
 takes the table as an argument compiles once.
@@ -70,6 +71,7 @@ class SkillTable:
     need_factors: jax.Array  # (len(SURVIVAL_NEEDS),) int32 indices of food, drink, energy
     survival_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward per point restored
     drain_coef: jax.Array  # (K, len(SURVIVAL_NEEDS)) float32 reward lost per point drained
+    discount: jax.Array  # (K,) float32 the least gamma of the skill's steps; 0: the run's
 
     @property
     def max_skills(self) -> int:
@@ -120,6 +122,7 @@ def _fill_row(
     weighed = reward.weighed_needs()
     arrays["survival_coef"][row] = [reward.survival * (n in weighed) for n in NEED_NAMES]
     arrays["drain_coef"][row] = [reward.drain() * (n in weighed) for n in NEED_NAMES]
+    arrays["discount"][row] = 0.0 if reward.discount is None else reward.discount
     arrays["valid"][row] = True
 
 
@@ -159,10 +162,22 @@ def compile_skills(
         "need_factors": np.array([registry.index(name) for name in SURVIVAL_NEEDS], np.int32),
         "survival_coef": np.zeros((k, len(SURVIVAL_NEEDS)), np.float32),
         "drain_coef": np.zeros((k, len(SURVIVAL_NEEDS)), np.float32),
+        "discount": np.zeros(k, np.float32),
     }
     for row, spec in enumerate(specs):
         _fill_row(arrays, row, spec, registry, health_regain)
     return SkillTable(**{name: jnp.asarray(value) for name, value in arrays.items()})
+
+
+def step_discount(table: SkillTable, skill_id: jax.Array, default: jax.Array) -> jax.Array:
+    """The discount of each step, shaped like ``skill_id``: ``default`` (the run's gamma),
+    raised to the acting skill's ``reward.discount`` where that is higher (a skill's
+    discount lengthens its horizon, never shortens the run's: SCALAR-TRXL runs at
+    0.999). Padding rows and ids outside the table get ``default``."""
+    row = jnp.clip(jnp.asarray(skill_id, jnp.int32), 0, table.max_skills - 1)
+    inside = (skill_id >= 0) & (skill_id < table.max_skills) & table.valid[row]
+    default = jnp.asarray(default, jnp.float32)
+    return jnp.where(inside, jnp.maximum(table.discount[row], default), default)
 
 
 def skill_index(specs: Sequence[SkillSpec]) -> dict[str, int]:

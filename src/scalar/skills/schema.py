@@ -61,6 +61,15 @@ SURVIVAL_SHAPING = 0.1
 """The survival weight failure analysis gives a skill whose agents die of a need: per
 point of a need, the same as a point of health (DEFAULT_HEALTH_PENALTY)."""
 
+SURVIVAL_DISCOUNT = 0.997
+"""The discount failure analysis gives a skill whose agents die of a need (at least:
+a higher one stays). Dying of a need means the skill's success lies past a wait
+(Eat Plant's plant ripens 600 steps after it is planted): staying alive pays only
+then, and at the run's 0.99 (a horizon of 100 steps) a death 300 steps ahead
+hardly counts against a nap skipped now. 0.997 is a horizon of about 330 steps, half
+the plant's wait. Measured on Eat Plant (2026-12-22, seed 0, README Results): the
+same expert trained 10M frames more at 0.99 and at 0.997."""
+
 TERMINATION_SPARSE = "termination"
 """``reward.sparse`` value meaning: reward 1 on the step the termination first holds."""
 
@@ -144,6 +153,11 @@ class RewardSpec(_Spec):
     the need its agents died of, one more per review: paying for every need at once
     teaches an agent to sleep whenever a point of energy is to be had, where zombies
     kill it."""
+    discount: float | None = Field(default=None, ge=0.9, lt=1, allow_inf_nan=False)
+    """The least discount (gamma) of the steps the skill acts, in their returns and
+    advantages: a run whose ``ppo.gamma`` is higher keeps its own. None (absent): the
+    run's. Failure analysis raises it to SURVIVAL_DISCOUNT with the survival weight: a
+    skill that must outlive a wait needs a horizon as long as the wait."""
 
     @field_validator("survival_needs")
     @classmethod
@@ -255,18 +269,21 @@ def reward_only_change(old: SkillSpec, new: SkillSpec) -> bool:
 
 def shaped_for_survival(spec: SkillSpec, need: str | None = None) -> SkillSpec:
     """``spec`` whose reward pays for ``need`` (``reward.survival`` at least
-    SURVIVAL_SHAPING): what failure analysis makes of a skill whose agents die of it.
+    SURVIVAL_SHAPING) over a horizon of the wait (``reward.discount`` at least
+    SURVIVAL_DISCOUNT): what failure analysis makes of a skill whose agents die of it.
 
     An unshaped skill is shaped for that need alone (``need=None``: all three); a shaped
-    one adds it to the needs it weighs. ``spec`` itself when it already pays for it.
+    one adds it to the needs it weighs. ``spec`` itself when it already pays for it
+    with that discount.
     """
     reward = reward_of(spec)
     if need is not None and need not in NEED_NAMES:
         raise ValueError(f"unknown survival need {need!r} (one of {', '.join(NEED_NAMES)})")
+    discount = max(reward.discount or 0.0, SURVIVAL_DISCOUNT)
     if reward.survival < SURVIVAL_SHAPING:
         needs = None if need is None else (need,)
     elif need is None or need in reward.weighed_needs():
-        return spec
+        needs = reward.survival_needs  # paid for already: the discount alone may rise
     else:
         needs = tuple(n for n in NEED_NAMES if n in (*reward.weighed_needs(), need))
     needs = None if needs == NEED_NAMES else needs
@@ -274,8 +291,10 @@ def shaped_for_survival(spec: SkillSpec, need: str | None = None) -> SkillSpec:
         "survival": max(reward.survival, SURVIVAL_SHAPING),
         "survival_needs": needs,
         "survival_drain": 0.0 if reward.survival < SURVIVAL_SHAPING else reward.survival_drain,
+        "discount": discount,
     }
-    return spec.model_copy(update={"reward": reward.model_copy(update=update)})
+    revised = reward.model_copy(update=update)
+    return spec if revised == reward else spec.model_copy(update={"reward": revised})
 
 
 def survival_text(reward: RewardSpec) -> str:

@@ -175,3 +175,24 @@ def test_an_extension_stopped_mid_way_resumes_from_its_checkpoint_exactly(tmp_pa
     drop = ("sps",)
     strip = [{k: v for k, v in r.items() if k not in drop} for r in _metrics(cut)]
     assert strip == [{k: v for k, v in r.items() if k not in drop} for r in _metrics(whole)]
+
+
+def test_a_checkpoint_written_before_the_discount_column_still_resumes(tmp_path):
+    """Mid-skill checkpoints hold the skill table; one saved before SkillTable had its
+    ``discount`` column resumes from where it was (the column comes from the table
+    compiled from the same KB now), not from the last finished skill."""
+    from scalar.rl.checkpoint import read_item, read_meta, write_checkpoint
+
+    cfg = _config()
+    cut = RunDir.create(tmp_path / "cut", cfg.to_dict())
+    with pytest.raises(KeyboardInterrupt):
+        train_scalar(cfg, cut, [JsonlSink(cut)], progress=StopAfter(UPDATES + 5))
+    path = progress_path(cut.path)
+    saved, meta = read_item(path, "state"), read_meta(path)
+    del saved["table"]["discount"]
+    meta.pop("format_version")
+    write_checkpoint(path, {"state": saved}, meta)
+    seen = []
+    resumed = train_scalar(cfg, cut, [JsonlSink(cut)], progress=seen.append)
+    assert len(seen) == UPDATES - 4  # from its update 4, as any checkpoint
+    assert [r.skill for r in resumed.records] == ["Collect Wood", "Place Table"]

@@ -97,3 +97,57 @@ def test_update_trains_the_plans_experts_and_leaves_the_rest_untouched(classic_e
     assert all(
         jnp.array_equal(a, b) for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(params))
     )
+
+
+def test_advantages_discount_each_step_by_the_skill_that_acted(classic_env):
+    """A skill with reward.discount (what failure analysis gives a skill whose agents die
+    of a need) discounts its own steps by it; the others keep the run's gamma, and GAE
+    still runs across the boundary between them."""
+    import jax.numpy as jnp
+
+    from scalar.rl.ppo import compute_gae
+    from scalar.rl.skeleton import Rollout
+    from scalar.skills.schema import reward_of
+
+    cfg = PPOConfig(num_envs=8, num_steps=8, num_minibatches=2, hidden=16, gamma=0.99)
+    learner = ScalarLearner(
+        classic_env, cfg, ScalarConfig(max_skills=24, max_plan=4), frames_per_skill=640
+    )
+    kb = load_kb(TRUE_KB)
+    ids = skill_index(kb.skills)
+    reward = reward_of(kb.skill("Place Table")).model_copy(update={"discount": 0.997})
+    specs = [
+        s.model_copy(update={"reward": reward}) if s.skill_name == "Place Table" else s
+        for s in kb.skills
+    ]
+    table = compile_skills(specs, classic_env.registry, max_skills=24)
+    plan = PlanArrays.build([(ids["Collect Wood"], 2), (ids["Place Table"], 1)], 4)
+    state = learner.init(jax.random.PRNGKey(0), table, plan, 0.9)
+    rng = np.random.default_rng(0)
+    t, n = 8, 8
+    acted = np.where(np.arange(t)[:, None] < 4, ids["Collect Wood"], ids["Place Table"])
+    acted = np.broadcast_to(acted, (t, n)).astype(np.int32)
+    rollout = Rollout(
+        obs=jnp.zeros((t, n, 1)),
+        actions=jnp.zeros((t, n), jnp.int32),
+        log_probs=jnp.zeros((t, n)),
+        values=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
+        rewards=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
+        dones=jnp.asarray(rng.random((t, n)) < 0.1),
+        extras=jnp.asarray(acted),
+    )
+    last = jnp.asarray(rng.normal(size=n), jnp.float32)
+    _, _, adv, targets = learner.advantages(state, rollout, last)
+    gamma = jnp.where(jnp.asarray(acted) == ids["Place Table"], 0.997, 0.99)
+    want, want_targets = compute_gae(
+        rollout.rewards, rollout.values, rollout.dones, last, gamma, 0.8
+    )
+    np.testing.assert_allclose(adv, want, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(targets, want_targets, rtol=1e-6, atol=1e-6)
+    run_gamma, _ = compute_gae(rollout.rewards, rollout.values, rollout.dones, last, 0.99, 0.8)
+    assert not np.allclose(adv, run_gamma, atol=1e-4)
+    # the KB's own table (no discounts) gives the run's gamma everywhere
+    plain = learner.set_task(
+        state, compile_skills(kb.skills, classic_env.registry, max_skills=24), plan
+    )
+    np.testing.assert_allclose(learner.advantages(plain, rollout, last)[2], run_gamma, rtol=1e-6)

@@ -2,7 +2,8 @@
 
 GAE runs over the whole trajectory: a step's value comes from the critic of the
 skill that was active, so the advantage of the last step of one skill bootstraps
-from the next skill's critic. One PPO update trains every skill that acted on its
+from the next skill's critic. A step is discounted by the run's gamma, or by its
+skill's ``reward.discount`` where that is higher. One PPO update trains every skill that acted on its
 own samples (each routed to its expert), with the shared trunk trained by all.
 
 The skill table and the plan are part of the traced state: the host swaps them
@@ -36,7 +37,7 @@ from scalar.envs.craftax import CraftaxEnv
 from scalar.envs.vec import VecEnv, replace_rows
 from scalar.rl.config import PPOConfig
 from scalar.rl.encoder import layout_name_for
-from scalar.rl.ppo import Batch, ppo_loss
+from scalar.rl.ppo import Batch, compute_gae, ppo_loss
 from scalar.rl.skeleton import (
     EpisodeStats,
     PPOHyper,
@@ -46,7 +47,7 @@ from scalar.rl.skeleton import (
     flatten_steps,
     sample_action,
 )
-from scalar.skills.compile import SkillTable
+from scalar.skills.compile import SkillTable, step_discount
 
 
 @dataclass(frozen=True)
@@ -279,6 +280,20 @@ class ScalarLearner(PPOSkeleton):
     def bootstrap(self, state: ScalarState, chain_state: ChainState):
         skill = self.chain.active_skill(chain_state, state.plan)
         return self.net.act(state.params, (), chain_state.vec.obs, skill)[1]
+
+    def acted(self, rollout: Rollout) -> jnp.ndarray:
+        """(T, N) skill ids that acted at each step of ``rollout``."""
+        return rollout.extras
+
+    def advantages(self, state: ScalarState, rollout: Rollout, last_value):
+        # each step is discounted by the run's gamma, or by the reward.discount of the
+        # skill that acted where that is higher; advantages still cross skill boundaries
+        h = state.hyper.ppo
+        gamma = step_discount(state.table, self.acted(rollout), h.gamma)
+        adv, targets = compute_gae(
+            rollout.rewards, rollout.values, rollout.dones, last_value, gamma, h.gae_lambda
+        )
+        return state, rollout, adv, targets
 
     def batch(self, state: ScalarState, rollout: Rollout, adv, targets):
         # samples are routed within the compact copy: their expert's rank in the plan

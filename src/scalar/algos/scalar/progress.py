@@ -140,6 +140,11 @@ def restore_state(run_path: Path, template: Any) -> Any:
     hint = f"(remove {path} to resume from the last finished skill)"
     try:
         saved = read_item(path, "state")
+        if isinstance(saved, dict) and isinstance(saved.get("table"), dict):
+            # the table is compiled from the KB the checkpoint was written against: a
+            # column added since (``discount``) is taken from the one compiled now
+            for name, column in state_dict(jax.device_get(template.table)).items():
+                saved["table"].setdefault(name, column)
         restored = restore_into(template, saved, str(path))
     except CheckpointError as err:
         raise CheckpointError(f"{err} {hint}") from None

@@ -137,6 +137,9 @@ class ScalarTRXLLearner(ScalarLearner):
         return self.net.act(state.params, runner.memory, runner.chain.vec.obs, skill)[1]
 
     # -- the update ---------------------------------------------------------------------
+    def acted(self, rollout: Rollout) -> jnp.ndarray:
+        return rollout.extras[0].skill
+
     def batch(self, state: ScalarState, rollout: Rollout, adv, targets):
         record, start, frontiers = rollout.extras
         active = active_experts(state.plan, self.network_config)
