@@ -174,8 +174,7 @@ def step_discount(table: SkillTable, skill_id: jax.Array, default: jax.Array) ->
     raised to the acting skill's ``reward.discount`` where that is higher (a skill's
     discount lengthens its horizon, never shortens the run's: SCALAR-TRXL runs at
     0.999). Padding rows and ids outside the table get ``default``."""
-    row = jnp.clip(jnp.asarray(skill_id, jnp.int32), 0, table.max_skills - 1)
-    inside = (skill_id >= 0) & (skill_id < table.max_skills) & table.valid[row]
+    row, inside = _row(table, skill_id)
     default = jnp.asarray(default, jnp.float32)
     return jnp.where(inside, jnp.maximum(table.discount[row], default), default)
 

@@ -68,7 +68,8 @@ a higher one stays). Dying of a need means the skill's success lies past a wait
 then, and at the run's 0.99 (a horizon of 100 steps) a death 300 steps ahead
 hardly counts against a nap skipped now. 0.997 is a horizon of about 330 steps, half
 the plant's wait. Measured on Eat Plant (2026-12-22, seed 0, README Results): the
-same expert trained 10M frames more at 0.99 and at 0.997."""
+same expert trained 10M frames more at 0.99 and at 0.997 (13.3% and 22.3% at 30M); a
+fresh run with it from the first survival review had 7.4% at 20M (13.7% without)."""
 
 TERMINATION_SPARSE = "termination"
 """``reward.sparse`` value meaning: reward 1 on the step the termination first holds."""

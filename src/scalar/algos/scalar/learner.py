@@ -3,8 +3,9 @@
 GAE runs over the whole trajectory: a step's value comes from the critic of the
 skill that was active, so the advantage of the last step of one skill bootstraps
 from the next skill's critic. A step is discounted by the run's gamma, or by its
-skill's ``reward.discount`` where that is higher. One PPO update trains every skill that acted on its
-own samples (each routed to its expert), with the shared trunk trained by all.
+skill's ``reward.discount`` where that is higher. One PPO update trains every skill
+that acted on its own samples (each routed to its expert), with the shared trunk
+trained by all.
 
 The skill table and the plan are part of the traced state: the host swaps them
 between skills (``set_task``) and nothing recompiles.
