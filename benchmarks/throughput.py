@@ -28,6 +28,13 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--no-ppo", action="store_true")
     parser.add_argument("--scalar", action="store_true", help="SCALAR vs PPO-FC over 1-16 skills")
+    parser.add_argument(
+        "--train-experts",
+        nargs="+",
+        default=["plan"],
+        choices=["plan", "target"],
+        help="with --scalar: the update rules to time",
+    )
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     jaxcache.enable()
@@ -47,7 +54,13 @@ def main() -> None:
         results[-1]["peak_device_bytes"] = _peak_bytes()
         if args.scalar:
             sres = run_scalar_bench(
-                args.env, n, args.hidden, args.steps, rounds=args.rounds, log=print
+                args.env,
+                n,
+                args.hidden,
+                args.steps,
+                rounds=args.rounds,
+                log=print,
+                train_experts=tuple(args.train_experts),
             )
             print_scalar_bench(sres)
             results.append(sres | {"machine": platform.machine(), "cpus": _cpus()})

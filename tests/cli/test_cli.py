@@ -165,6 +165,8 @@ def test_random_agents_die_and_the_evaluation_says_of_what():
         (["train", "--goal", "place_table", "--max-active", "0"], "--max-active must be in 1"),
         (["train", "--goal", "place_table", "--max-active", "33"], "--max-active must be in 1"),
         (["train", "--goal", "collect_stone", "--max-active", "2"], "already routes 3 distinct"),
+        (["train", "--goal", "place_table", "--train-experts", "all"], "--train-experts must be"),
+        (["bench", "--scalar", "--train-experts", "one"], "--train-experts must be among"),
     ],
 )
 def test_bad_input_is_one_clear_line_and_exit_2(args, message):

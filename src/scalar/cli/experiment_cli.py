@@ -11,7 +11,9 @@ from scalar.cli.common import check_env, console, fail
 
 
 def experiment_cmd(
-    name: str = typer.Argument(..., help="main, recipes, reset, graduation, sharing or analysis."),
+    name: str = typer.Argument(
+        ..., help="main, recipes, reset, graduation, sharing, experts or analysis."
+    ),
     env: str = typer.Option("classic", help="classic or craftax."),
     scale: str = typer.Option(
         "cpu", help="smoke (minutes), cpu (a laptop hour or more) or paper (1e9 frames)."

@@ -157,6 +157,12 @@ def train_cmd(
         help="A revision of a skill's reward alone (survival shaping) trains on the same "
         "expert, or (the default) a fresh one as a restart does.",
     ),
+    train_experts: str = typer.Option(
+        "plan",
+        help="Experts an update trains: plan (every skill that acted, on its own samples, "
+        "as the authors' code does) or target (the target's alone, the prerequisites' "
+        "fixed; Appendix D; the update's cost no longer grows with the plan).",
+    ),
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
@@ -195,6 +201,7 @@ def train_cmd(
         checkpoint_every,
         health_regain,
         reshape_keeps_expert,
+        train_experts,
     )
     if seeds < 1:
         fail(f"--seeds must be >= 1, got {seeds}")

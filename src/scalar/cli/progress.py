@@ -285,8 +285,9 @@ def print_scalar_bench(result: dict, console: Console | None = None) -> None:
     for k, sps in result["sps"].items():
         if k != "ppo":
             r = per_round.get(f"scalar_{k}/ppo")
+            skills, _, rule = k.partition("-")
             table.add_row(
-                f"scalar, {k} skills",
+                f"scalar, {skills} skills" + (f" ({rule})" if rule else ""),
                 f"{sps:,.0f}",
                 f"{sps / ppo:.3f}",
                 "" if r is None else f"{r:.3f}",

@@ -120,12 +120,21 @@ def bench_cmd(
     scalar: bool = typer.Option(
         False, "--scalar", help="Also SCALAR training / PPO-FC with envs over 1, 4, 8, 16 skills."
     ),
+    train_experts: list[str] = typer.Option(
+        ["plan"],
+        help="With --scalar: the update rules to time (repeatable; plan, target), as "
+        "`train --train-experts`.",
+    ),
     out: Path | None = typer.Option(None, help="Also write results as JSON."),
 ) -> None:
     """Steps per second of raw Craftax, our wrapped env and PPO-FC training; prints ratios."""
     check_env(env)
     if any(n <= 0 for n in num_envs) or steps <= 0 or rounds <= 0 or hidden <= 0:
         fail("--num-envs, --steps, --rounds and --hidden must be > 0")
+    from scalar.algos.scalar.learner import TRAIN_EXPERTS
+
+    if bad := [r for r in train_experts if r not in TRAIN_EXPERTS]:
+        fail(f"--train-experts must be among {', '.join(TRAIN_EXPERTS)}, got {bad[0]!r}")
     from scalar import jaxcache
     from scalar.cli.progress import print_bench, print_scalar_bench
     from scalar.experiments.bench import run_bench, run_scalar_bench
@@ -139,7 +148,15 @@ def bench_cmd(
         print_bench(res)
         results.append(res.to_dict())
         if scalar:
-            sres = run_scalar_bench(env, n, hidden, steps, rounds=rounds, log=console.print)
+            sres = run_scalar_bench(
+                env,
+                n,
+                hidden,
+                steps,
+                rounds=rounds,
+                log=console.print,
+                train_experts=tuple(dict.fromkeys(train_experts)),
+            )
             print_scalar_bench(sres)
             results.append(sres)
     if out:

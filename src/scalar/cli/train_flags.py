@@ -34,11 +34,12 @@ def scalar_config(
     checkpoint_every=None,
     health_regain=True,
     reshape_keeps_expert=False,
+    train_experts="plan",
 ):
     """Check ``scalar train``'s flags and resolve them into a TrainRunConfig; every bad
     value stops with one line (``fail``) before anything is created."""
     from scalar.algos import get_algorithm
-    from scalar.algos.scalar.learner import ScalarConfig
+    from scalar.algos.scalar.learner import TRAIN_EXPERTS, ScalarConfig
     from scalar.algos.scalar.run_config import TrainRunConfig, load_run_kb
     from scalar.envs.craftax import EnvConfig
     from scalar.planner import PlanningError, parse_goal
@@ -70,6 +71,8 @@ def scalar_config(
         fail(f"--max-skills must be >= 1, got {max_skills}")
     if max_active is not None and not 1 <= max_active <= max_skills:
         fail(f"--max-active must be in 1..--max-skills ({max_skills}), got {max_active}")
+    if train_experts not in TRAIN_EXPERTS:
+        fail(f"--train-experts must be one of {', '.join(TRAIN_EXPERTS)}, got {train_experts!r}")
     if total_frames is not None and total_frames <= 0:
         fail(f"--total-frames must be > 0, got {total_frames}")
     if eval_episodes < 1:
@@ -96,10 +99,14 @@ def scalar_config(
                 backbone="trxl",
                 memory_restores=memory_restores,
                 max_active=max_active,
+                train_experts=train_experts,
             )
         else:
             scalar = ScalarConfig(
-                max_skills=max_skills, shared_layers=shared_layers, max_active=max_active
+                max_skills=max_skills,
+                shared_layers=shared_layers,
+                max_active=max_active,
+                train_experts=train_experts,
             )
         per_update = derive(ppo, frames_per_skill).frames_per_update
         if checkpoint_every is None:

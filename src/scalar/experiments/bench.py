@@ -211,6 +211,11 @@ def _never_done_table(registry, count: int, max_skills: int):
     return compile_skills(specs, registry, max_skills=max_skills)
 
 
+def scalar_variant(skills: int, train_experts: str) -> str:
+    """A SCALAR bench variant's name: ``16`` (the plan's experts trained), ``16-target``."""
+    return str(skills) if train_experts == "plan" else f"{skills}-{train_experts}"
+
+
 def run_scalar_bench(
     env_name: str = "classic",
     num_envs: int = 1024,
@@ -219,12 +224,15 @@ def run_scalar_bench(
     skill_counts: tuple[int, ...] = (1, 4, 8, 16),
     rounds: int = 3,
     log: Callable[[str], None] = lambda _: None,
+    train_experts: tuple[str, ...] = ("plan",),
 ) -> dict:
     """SCALAR training SPS / PPO-FC training SPS, envs spread evenly over k skills.
 
     Each env is pinned to skill ``env_index % k`` (plans of k never-finishing
     skills), so the routing sees exactly k experts per batch. Each k gets a learner
-    whose routing bound is k, as a run whose goal plan has k distinct skills would.
+    whose routing bound is k, as a run whose goal plan has k distinct skills would;
+    with several ``train_experts`` rules, one learner per rule (named ``k`` for
+    ``plan``, ``k-target`` for ``target``), all timed in the same rounds.
     """
     from scalar.algos.scalar.chain import PlanArrays
     from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
@@ -232,19 +240,23 @@ def run_scalar_bench(
     env = CraftaxEnv(EnvConfig(name=env_name))
     ppo_cfg = PPOConfig(num_envs=num_envs, num_steps=steps, hidden=hidden)
     max_plan = max(skill_counts)
-    scalar_cfg = ScalarConfig(max_skills=max(32, max_plan), max_plan=max_plan)
+    max_skills = max(32, max_plan)
     key = jax.random.PRNGKey(0)
     ppo = baseline_learner("ppo-fc", env, num_envs, steps, hidden)
-    table = _never_done_table(env.registry, max_plan, scalar_cfg.max_skills)
+    table = _never_done_table(env.registry, max_plan, max_skills)
     states: dict = {"ppo": ppo.init(key)}
     learners: dict = {"ppo": ppo}
     for k in skill_counts:
-        cfg_k = ScalarConfig(max_skills=scalar_cfg.max_skills, max_plan=max_plan, max_active=k)
-        learners[k] = ScalarLearner(env, ppo_cfg, cfg_k, frames_per_skill=10**12)
-        plan = PlanArrays.build([(i, 1000) for i in range(k)], max_plan)
-        s = learners[k].init(key, table, plan, reset_prob=0.9)
-        pinned = jnp.arange(num_envs, dtype=jnp.int32) % k
-        states[k] = s.replace(chain=s.chain.replace(pointer=pinned))
+        for rule in train_experts:
+            name = scalar_variant(k, rule)
+            cfg_k = ScalarConfig(
+                max_skills=max_skills, max_plan=max_plan, max_active=k, train_experts=rule
+            )
+            learners[name] = ScalarLearner(env, ppo_cfg, cfg_k, frames_per_skill=10**12)
+            plan = PlanArrays.build([(i, 1000) for i in range(k)], max_plan)
+            s = learners[name].init(key, table, plan, reset_prob=0.9)
+            pinned = jnp.arange(num_envs, dtype=jnp.int32) % k
+            states[name] = s.replace(chain=s.chain.replace(pointer=pinned))
 
     def call(name):
         learner = learners[name]
@@ -252,22 +264,24 @@ def run_scalar_bench(
         jax.block_until_ready(metrics)
         return learner.derived.frames_per_update
 
-    names = ["ppo", *(str(k) for k in skill_counts)]
-    timed = {name: (lambda name=name: call(name if name == "ppo" else int(name))) for name in names}
+    names = list(learners)
+    timed = {name: (lambda name=name: call(name)) for name in names}
     samples, cpu = timed_rounds(timed, rounds, log)
     sps = {n: statistics.median(v) for n, v in samples.items()}
+    variants = [n for n in names if n != "ppo"]
     per_round = {
-        f"scalar_{k}/ppo": [a / b for a, b in zip(samples[str(k)], samples["ppo"], strict=True)]
-        for k in skill_counts
+        f"scalar_{n}/ppo": [a / b for a, b in zip(samples[n], samples["ppo"], strict=True)]
+        for n in variants
     }
     return {
         "env": env_name,
         "num_envs": num_envs,
         "hidden": hidden,
         "steps_per_call": steps,
-        "compilations": {str(k): learners[k].trace_count for k in skill_counts},
+        "train_experts": list(train_experts),
+        "compilations": {n: learners[n].trace_count for n in variants},
         "sps": sps,
-        "ratios": {f"scalar_{k}/ppo": sps[str(k)] / sps["ppo"] for k in skill_counts},
+        "ratios": {f"scalar_{n}/ppo": sps[n] / sps["ppo"] for n in variants},
         "ratio_per_round": per_round,
         "median_ratio_per_round": {k: statistics.median(v) for k, v in per_round.items()},
         "rounds": samples,

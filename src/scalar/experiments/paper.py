@@ -174,6 +174,13 @@ def sharing_cells(setting: Setting) -> list[Cell]:
     return _sweep(setting, "--shared-layers", range(4), "shared", row)
 
 
+def experts_cells(setting: Setting) -> list[Cell]:
+    """Which experts an update trains: the plan's jointly (the authors' code, §3) or the
+    target's alone (Appendix D), ``--train-experts``."""
+    rows = {"plan": "the plan's experts", "target": "the target's expert alone"}
+    return _sweep(setting, "--train-experts", tuple(rows), "experts", rows.get)
+
+
 def analysis_cells(setting: Setting) -> list[Cell]:
     """Without trajectory analysis, and Figure 3's resources before the goal."""
     goal = _goal(
@@ -266,6 +273,9 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment("reset", "Figure 4: Frontier Checkpointing's restore probability", reset_cells),
         Experiment("graduation", "The graduation threshold α_grad", graduation_cells),
         Experiment("sharing", "Shared hidden layers of SCALAR-FC", sharing_cells),
+        Experiment(
+            "experts", "Experts trained per update: the plan's or the target's", experts_cells
+        ),
         Experiment("analysis", "Trajectory analysis, and Figure 3's resources", analysis_cells),
     )
 }

@@ -11,7 +11,9 @@ from scalar.algos.scalar.moe import (
     apply_moe_dense,
     groups_of,
     init_moe,
+    put_experts,
     route,
+    take_experts,
     tile_rows,
 )
 
@@ -102,3 +104,42 @@ def test_batches_of_fewer_tiles_than_a_chunk_route_and_differentiate(rows):
         jax.grad(loss(apply_moe))(params),
         jax.grad(loss(apply_moe_dense))(params),
     )
+
+
+@pytest.mark.parametrize("shared", [0, 1])
+@pytest.mark.parametrize("rows", [3, 37])
+def test_one_owned_expert_among_fixed_ones_matches_the_reference(shared, rows):
+    """``apply_moe(..., fixed, own)``: the output is that of the network whose expert
+    ``own`` is the trained copy's and the rest ``fixed``'s; gradients reach the trained
+    copy's shared layers and its one expert exactly as the reference's, and nothing
+    reaches the fixed experts."""
+    cfg = moe(obs_dim=6, num_actions=4, max_skills=6, hidden=8, shared_layers=shared, tile=4)
+    cfg = MoEConfig(**{**cfg.to_dict(), "max_active": 4})
+    fixed = init_moe(jax.random.PRNGKey(0), cfg)
+    other = init_moe(jax.random.PRNGKey(1), cfg)
+    own = 3
+    one = jnp.array([own])
+    trained = take_experts(other, one)  # shared layers and expert `own` differ from `fixed`
+    obs = jax.random.normal(jax.random.PRNGKey(2), (rows, 6))
+    skill = jnp.array([1, 3, 5, 3][:rows] + [(1, 3, 5)[i % 3] for i in range(rows - 4)])
+    whole = put_experts(fixed, trained, one)  # the network the pair describes
+
+    def loss(logits, value):
+        return (jnp.sin(logits) * jnp.arange(4)).sum() + (value**2).sum()
+
+    def owned(p, f):
+        return loss(*apply_moe(p, obs, skill, cfg, fixed=f, own=jnp.int32(own)))
+
+    got = jax.jit(lambda p: apply_moe(p, obs, skill, cfg, fixed=fixed, own=jnp.int32(own)))(trained)
+    want = apply_moe_dense(whole, obs, skill, cfg)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-5, atol=1e-5)
+    g_trained, g_fixed = jax.jit(jax.grad(owned, argnums=(0, 1)))(trained, fixed)
+    g_whole = jax.grad(lambda p: loss(*apply_moe_dense(p, obs, skill, cfg)))(whole)
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5),
+        g_trained,
+        take_experts(g_whole, one),
+    )
+    assert all(float(jnp.abs(x).sum()) == 0.0 for x in jax.tree.leaves(g_fixed))
+    assert float(jnp.abs(g_whole["experts"][-1]["w"][1]).sum()) > 0  # others had gradients

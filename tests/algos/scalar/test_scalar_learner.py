@@ -151,3 +151,65 @@ def test_advantages_discount_each_step_by_the_skill_that_acted(classic_env):
         state, compile_skills(kb.skills, classic_env.registry, max_skills=24), plan
     )
     np.testing.assert_allclose(learner.advantages(plain, rollout, last)[2], run_gamma, rtol=1e-6)
+
+
+def test_training_the_target_alone_fixes_the_prerequisites_experts(classic_env):
+    """``train_experts="target"`` (Appendix D): an update changes the target's expert and
+    the shared layer, and leaves the prerequisite's expert and its Adam moments bit-equal
+    although its samples are in the batch; on one minibatch, the gradient of the shared
+    layer and of the target's expert is the joint update's."""
+    import jax.numpy as jnp
+    import pytest
+
+    from scalar.algos.scalar.moe import active_experts, take_experts
+
+    cfg = PPOConfig(num_envs=8, num_steps=16, num_minibatches=1, hidden=16, update_epochs=1)
+    kb = load_kb(TRUE_KB)
+    table = compile_skills(kb.skills, classic_env.registry, max_skills=24)
+    ids = skill_index(kb.skills)
+    wood, place = ids["Collect Wood"], ids["Place Table"]
+    plan = PlanArrays.build([(wood, 1), (place, 1)], 4)
+    learners = {
+        rule: ScalarLearner(
+            classic_env,
+            cfg,
+            ScalarConfig(max_skills=24, max_plan=4, max_active=3, train_experts=rule),
+            frames_per_skill=8 * 16 * 10,
+        )
+        for rule in ("plan", "target")
+    }
+    target = learners["target"]
+    state = target.init(jax.random.PRNGKey(3), table, plan, 0.0)
+    half = jnp.arange(cfg.num_envs, dtype=jnp.int32) % 2  # half the envs on each step
+    state = state.replace(chain=state.chain.replace(pointer=half))
+    # the same rollout, advantages and minibatch for both rules
+    _, rollout, _ = target.collect(state, jax.random.PRNGKey(4))
+    acted = np.asarray(rollout.extras)
+    assert (acted == wood).any() and (acted == place).any()  # both skills in the batch
+    last = jnp.zeros(cfg.num_envs)
+    grads = {}
+    for rule, learner in learners.items():
+        _, ro, adv, targets = learner.advantages(state, rollout, last)
+        batch = learner.batch(state, ro, adv, targets)
+        params = learner.trainable(state)[0]
+        grads[rule] = jax.grad(lambda p, lr=learner, b=batch: lr.loss(state, p, b)[0])(params)
+    rank = active_experts(plan, learners["plan"].network_config).tolist().index(place)
+    want = take_experts(grads["plan"], jnp.array([rank]))
+    jax.tree.map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6), grads["target"], want
+    )
+    # a whole update
+    before = jax.device_get((state.params, state.opt_state))
+    after_state, _ = target.update(state)
+    after = jax.device_get((after_state.params, after_state.opt_state))
+    for name in ("experts", "actor", "critic"):
+        leaves0 = jax.tree.leaves(before[0][name])
+        leaves1 = jax.tree.leaves(after[0][name])
+        for a, b in zip(leaves0, leaves1, strict=True):
+            assert np.array_equal(a[wood], b[wood]) and not np.array_equal(a[place], b[place])
+    adam0, adam1 = before[1][1], after[1][1]
+    assert np.array_equal(adam0.mu["actor"]["w"][wood], adam1.mu["actor"]["w"][wood])
+    assert not np.array_equal(adam0.mu["actor"]["w"][place], adam1.mu["actor"]["w"][place])
+    assert not np.array_equal(before[0]["shared"][0]["w"], after[0]["shared"][0]["w"])
+    with pytest.raises(ValueError, match="train_experts must be one of plan, target"):
+        ScalarConfig(train_experts="all")

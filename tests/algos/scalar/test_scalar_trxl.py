@@ -18,7 +18,7 @@ from scalar.rl.transformer_xl import chunk_distances, restore_windows
 T, G, M, N = 8, 4, 3, 4
 
 
-def _learner(env, memory_restores=True, **ppo):
+def _learner(env, memory_restores=True, train_experts="plan", **ppo):
     cfg = TRXLConfig(
         **{
             "num_envs": N,
@@ -35,7 +35,13 @@ def _learner(env, memory_restores=True, **ppo):
         }
     )
     scalar = ScalarConfig(
-        max_skills=24, max_plan=4, depth=2, shared_layers=0, tile=8, backbone="trxl"
+        max_skills=24,
+        max_plan=4,
+        depth=2,
+        shared_layers=0,
+        tile=8,
+        backbone="trxl",
+        train_experts=train_experts,
     )
     return ScalarTRXLLearner(env, cfg, scalar, N * T * 4, memory_restores=memory_restores)
 
@@ -120,7 +126,9 @@ def test_restored_memory_is_the_saved_one_and_training_recomputes_acting(classic
     ppo = Batch(data.obs, data.actions, data.log_probs, data.values, zeros, zeros)
     steps = SkillSteps(ppo, local, rec)
     compact = take_experts(state.params, active)
-    logits, values, kept = learner.forward(compact, steps, (start, jnp.swapaxes(frontiers, 0, 1)))
+    logits, values, kept = learner.forward(
+        state, compact, steps, (start, jnp.swapaxes(frontiers, 0, 1))
+    )
     assert bool(kept.all())
     np.testing.assert_allclose(
         categorical_log_prob(logits, data.actions), data.log_probs, atol=2e-5
@@ -141,7 +149,7 @@ def test_without_memory_restores_a_restored_env_starts_with_an_empty_memory(clas
     zeros = jnp.zeros_like(data.rewards)
     ppo = Batch(data.obs, data.actions, data.log_probs, data.values, zeros, zeros)
     logits, values, _ = learner.forward(
-        take_experts(state.params, active), SkillSteps(ppo, local, data.extras), (start, ())
+        state, take_experts(state.params, active), SkillSteps(ppo, local, data.extras), (start, ())
     )
     np.testing.assert_allclose(
         categorical_log_prob(logits, data.actions), data.log_probs, atol=2e-5
@@ -222,3 +230,28 @@ def test_ppo_loss_mask_leaves_samples_out():
     np.testing.assert_allclose(
         kept, ppo_loss(logits[:10], values[:10], head, 0.2, 0.5, 0.01)[0], rtol=1e-5
     )
+
+
+def test_training_the_target_alone_fixes_the_prerequisites_heads(classic_env, task):
+    """SCALAR-TRXL with ``train_experts="target"``: the transformer learns from every
+    step, the target's heads change, the prerequisite's heads stay bit-equal."""
+    table, plan = task
+    learner = _learner(classic_env, train_experts="target")
+    state = learner.init(jax.random.PRNGKey(1), table, plan, reset_prob=0.0)
+    half = jnp.arange(N, dtype=jnp.int32) % 2  # half the envs on each step
+    state = state.replace(chain=state.chain.replace(pointer=half))
+    before = jax.device_get(state.params)
+    state, metrics = learner.update(state)
+    after = jax.device_get(state.params)
+    assert np.isfinite(jax.device_get(metrics)["loss"]["total"])
+    wood, pickaxe = (int(i) for i in np.asarray(plan.skills)[:2])
+    for name in ("experts", "actor", "critic"):
+        pairs = zip(
+            jax.tree.leaves(before["heads"][name]),
+            jax.tree.leaves(after["heads"][name]),
+            strict=True,
+        )
+        for a, b in pairs:
+            assert np.array_equal(a[wood], b[wood]) and not np.array_equal(a[pickaxe], b[pickaxe])
+    backbone = zip(jax.tree.leaves(before["backbone"]), jax.tree.leaves(after["backbone"]))
+    assert any(not np.array_equal(a, b) for a, b in backbone)

@@ -50,6 +50,9 @@ from scalar.rl.skeleton import (
 )
 from scalar.skills.compile import SkillTable, step_discount
 
+TRAIN_EXPERTS = ("plan", "target")
+"""``ScalarConfig.train_experts``'s values."""
+
 
 @dataclass(frozen=True)
 class ScalarConfig:
@@ -77,6 +80,20 @@ class ScalarConfig:
     """SCALAR-TRXL with restores: a frontier snapshot holds the agent's memory beside the
     env state and both are restored. False restores the env with an empty memory (the
     ablation). Ignored by SCALAR-FC and when the restore probability is 0."""
+    train_experts: str = "plan"
+    """Which experts an update trains. ``plan``: every skill that acted, each on its own
+    samples (the authors' code, and §3: an earlier skill's advantage includes the later
+    skills' rewards, so it learns to end in states that help them). ``target``: the
+    target's expert alone, the prerequisites' experts fixed while their samples still
+    train the shared layers (Appendix D: "only current skill head parameters update");
+    its update costs the same whatever the plan's size."""
+
+    def __post_init__(self) -> None:
+        if self.train_experts not in TRAIN_EXPERTS:
+            raise ValueError(
+                f"train_experts must be one of {', '.join(TRAIN_EXPERTS)}, "
+                f"got {self.train_experts!r}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -138,7 +155,7 @@ class Transition(NamedTuple):
 @struct.dataclass
 class SkillBatch:
     obs: jnp.ndarray  # (B, obs_dim)
-    skill: jnp.ndarray  # (B,) expert index within the compact copy of the plan's experts
+    skill: jnp.ndarray  # (B,) what the loss routes by (``ScalarLearner.routed_ids``)
     ppo: Batch
 
 
@@ -297,32 +314,69 @@ class ScalarLearner(PPOSkeleton):
         return state, rollout, adv, targets
 
     def batch(self, state: ScalarState, rollout: Rollout, adv, targets):
-        # samples are routed within the compact copy: their expert's rank in the plan
-        active = active_experts(state.plan, self.network_config)
-        local = jnp.searchsorted(active, rollout.extras).astype(jnp.int32)
         ppo = Batch(rollout.obs, rollout.actions, rollout.log_probs, rollout.values, adv, targets)
-        return flatten_steps(SkillBatch(rollout.obs, local, ppo))
+        return flatten_steps(SkillBatch(rollout.obs, self.routed_ids(state, rollout.extras), ppo))
+
+    @property
+    def owns_one(self) -> bool:
+        """Whether an update trains the target's expert alone (``train_experts``)."""
+        return self.scalar.train_experts == "target"
+
+    def trained_experts(self, state: ScalarState) -> jnp.ndarray:
+        """Expert ids an update trains: the plan's distinct skills (padded), or the target."""
+        if self.owns_one:
+            return target_expert(state.plan)[None]
+        return active_experts(state.plan, self.network_config)
+
+    def routed_ids(self, state: ScalarState, skill: jnp.ndarray) -> jnp.ndarray:
+        """What the loss routes samples by: their expert's rank within the compact copy of
+        the plan's experts, or (one trained expert) their skill id in the library."""
+        if self.owns_one:
+            return skill.astype(jnp.int32)
+        active = active_experts(state.plan, self.network_config)
+        return jnp.searchsorted(active, skill).astype(jnp.int32)
 
     def trainable(self, state: ScalarState):
-        # PPO trains the plan's experts only: a compact copy of their rows (and of their
-        # Adam moments), so the update's cost follows the plan, not the library size.
-        active = active_experts(state.plan, self.network_config)
-        return take_experts(state.params, active), take_experts(state.opt_state, active)
+        # PPO trains the plan's experts only (or the target's): a compact copy of their
+        # rows (and of their Adam moments), so the update's cost follows the plan, not
+        # the library size.
+        trained = self.trained_experts(state)
+        return take_experts(state.params, trained), take_experts(state.opt_state, trained)
 
     def after_epochs(self, state: ScalarState, params, opt_state, batch, key):
-        active = active_experts(state.plan, self.network_config)
+        trained = self.trained_experts(state)
         return state.replace(
-            params=put_experts(state.params, params, active),
-            opt_state=put_experts(state.opt_state, opt_state, active),
+            params=put_experts(state.params, params, trained),
+            opt_state=put_experts(state.opt_state, opt_state, trained),
         )
+
+    def expert_params(self, params):
+        """The routed experts' parameters within the network's (SCALAR-FC: all of them)."""
+        return params
+
+    def route_experts(self, state: ScalarState, params, x, skill):
+        """(logits, values) of the trained copy ``params``' experts on features ``x``,
+        samples routed by ``routed_ids``; with one trained expert, the plan's other
+        experts are the state's, fixed."""
+        heads = self.expert_params(params)
+        if self.owns_one:
+            fixed = self.expert_params(state.params)
+            own = target_expert(state.plan)
+            return apply_moe(heads, x, skill, self.network_config, fixed=fixed, own=own)
+        return apply_moe(heads, x, skill, self.compact)
 
     def loss(self, state: ScalarState, params, mb: SkillBatch):
         h = state.hyper.ppo
-        logits, values = apply_moe(params, mb.obs, mb.skill, self.compact)
+        logits, values = self.route_experts(state, params, mb.obs, mb.skill)
         return ppo_loss(logits, values, mb.ppo, h.clip_eps, h.vf_coef, h.ent_coef)
 
     def metrics(self, state: ScalarState, rollout: Rollout, info) -> dict:
         return chain_metrics(info, self.scalar.max_plan) | {"reward_mean": rollout.rewards.mean()}
+
+
+def target_expert(plan: PlanArrays) -> jnp.ndarray:
+    """() int32: the plan's target skill (its last step)."""
+    return plan.skills[jnp.maximum(plan.length - 1, 0)].astype(jnp.int32)
 
 
 def _own(tree):

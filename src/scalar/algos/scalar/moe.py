@@ -167,20 +167,14 @@ def _put(tiles, rows, t, width):
     return jax.lax.dynamic_update_slice_in_dim(tiles, rows.reshape(width, -1, rows.shape[-1]), t, 0)
 
 
-@jax.custom_vjp
-def grouped_matmul(x_tiles, w, b, groups):
-    """(num_tiles, tile, in) -> (num_tiles, tile, out): each group's tiles @ its expert.
-
-    ``groups`` = (expert (G,), first tile (G,), tile count (G,)) of the experts present.
-    One loop over groups slices each expert's weights once; an inner loop multiplies
-    the group's tiles, CHUNK_TILES at a time, in place. Tiles of no group stay zero
-    (they hold only padding). On CPU a per-tile weight slice costs as much as the matmul.
-    """
+def _forward_groups(x_tiles, weight_of, groups, out_dim: int):
+    """(num_tiles, tile, in) -> (num_tiles, tile, out): each group's tiles @ the weights
+    ``weight_of(g)`` gives it, once per group; tiles of no group stay zero (padding)."""
     expert, first, count = groups
-    out = jnp.zeros(x_tiles.shape[:2] + w.shape[-1:], x_tiles.dtype)
+    out = jnp.zeros(x_tiles.shape[:2] + (out_dim,), x_tiles.dtype)
 
     def group(g, y):
-        w_e, b_e = w[expert[g]], b[expert[g]]
+        w_e, b_e = weight_of(g)
 
         def block(t, width, y):
             return _put(y, _rows(x_tiles, t, width) @ w_e + b_e, t, width)
@@ -190,34 +184,117 @@ def grouped_matmul(x_tiles, w, b, groups):
     return jax.lax.fori_loop(0, expert.shape[0], group, out)
 
 
-def _grouped_fwd(x_tiles, w, b, groups):
-    return grouped_matmul(x_tiles, w, b, groups), (x_tiles, w, b, groups)
+def _backward_groups(x_tiles, g_tiles, weight_of, groups, grads, start, fold, wanted=None):
+    """(dx, weight gradients) of ``_forward_groups``.
 
-
-def _grouped_bwd(res, g_tiles):
-    x_tiles, w, b, (expert, first, count) = res
-    init = (jnp.zeros_like(x_tiles), jnp.zeros_like(w), jnp.zeros_like(b))
+    Each group's gradient accumulates from ``start(g, grads)`` and is folded back by
+    ``fold(g, grads, dw, db)``; ``wanted(g)`` (None: every group) says whether group g's
+    weights need one at all, so a group of fixed weights costs only its dx.
+    """
+    expert, first, count = groups
 
     def group(g, carry):
-        dx, dw, db = carry
-        e = expert[g]
-        w_t = w[e].T  # once per expert, not per tile
+        dx, grads = carry
+        w_t = weight_of(g)[0].T  # once per group, not per tile
+        need = None if wanted is None else wanted(g)
 
         def block(t, width, inner):
             dx, dw_e, db_e = inner
             x, gy = _rows(x_tiles, t, width), _rows(g_tiles, t, width)
             dx = _put(dx, gy @ w_t, t, width)
-            return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
+            if need is None:
+                return dx, dw_e + x.T @ gy, db_e + gy.sum(0)
+            dw_e, db_e = jax.lax.cond(
+                need, lambda: (dw_e + x.T @ gy, db_e + gy.sum(0)), lambda: (dw_e, db_e)
+            )
+            return dx, dw_e, db_e
 
-        zero = (dx, jnp.zeros_like(w[0]), jnp.zeros_like(b[0]))
-        dx, dw_e, db_e = _each_chunk(first[g], count[g], block, zero, x_tiles.shape[0])
-        return dx, dw.at[e].add(dw_e), db.at[e].add(db_e)
+        dx, dw_e, db_e = _each_chunk(
+            first[g], count[g], block, (dx,) + start(g, grads), x_tiles.shape[0]
+        )
+        return dx, fold(g, grads, dw_e, db_e)
 
-    dx, dw, db = jax.lax.fori_loop(0, expert.shape[0], group, init)
+    return jax.lax.fori_loop(0, expert.shape[0], group, (jnp.zeros_like(x_tiles), grads))
+
+
+@jax.custom_vjp
+def grouped_matmul(x_tiles, w, b, groups):
+    """(num_tiles, tile, in) -> (num_tiles, tile, out): each group's tiles @ its expert.
+
+    ``groups`` = (expert (G,), first tile (G,), tile count (G,)) of the experts present.
+    One loop over groups slices each expert's weights once; an inner loop multiplies
+    the group's tiles, CHUNK_TILES at a time, in place. Tiles of no group stay zero
+    (they hold only padding). On CPU a per-tile weight slice costs as much as the matmul.
+    """
+    expert = groups[0]
+    return _forward_groups(x_tiles, lambda g: (w[expert[g]], b[expert[g]]), groups, w.shape[-1])
+
+
+def _grouped_fwd(x_tiles, w, b, groups):
+    return grouped_matmul(x_tiles, w, b, groups), (x_tiles, w, b, groups)
+
+
+def _grouped_bwd(res, g_tiles):
+    x_tiles, w, b, groups = res
+    expert = groups[0]
+    dx, (dw, db) = _backward_groups(
+        x_tiles,
+        g_tiles,
+        lambda g: (w[expert[g]], b[expert[g]]),
+        groups,
+        (jnp.zeros_like(w), jnp.zeros_like(b)),
+        start=lambda g, grads: (jnp.zeros_like(w[0]), jnp.zeros_like(b[0])),
+        fold=lambda g, grads, dw_e, db_e: (
+            grads[0].at[expert[g]].add(dw_e),
+            grads[1].at[expert[g]].add(db_e),
+        ),
+    )
     return dx, dw, db, None
 
 
 grouped_matmul.defvjp(_grouped_fwd, _grouped_bwd)
+
+
+def _owned_weights(w, b, fixed_w, fixed_b, expert, own):
+    def weight_of(g):
+        return jax.lax.cond(
+            expert[g] == own, lambda: (w, b), lambda: (fixed_w[expert[g]], fixed_b[expert[g]])
+        )
+
+    return weight_of
+
+
+@jax.custom_vjp
+def owned_matmul(x_tiles, w, b, fixed_w, fixed_b, groups, own):
+    """``grouped_matmul`` where expert ``own`` takes the weights ``w`` (in, out), ``b``
+    (out,) and every other expert its row of ``fixed_w``, ``fixed_b``. Only ``w``, ``b``
+    and the input are differentiated: the fixed experts' weight products are skipped."""
+    weight_of = _owned_weights(w, b, fixed_w, fixed_b, groups[0], own)
+    return _forward_groups(x_tiles, weight_of, groups, w.shape[-1])
+
+
+def _owned_fwd(x_tiles, w, b, fixed_w, fixed_b, groups, own):
+    out = owned_matmul(x_tiles, w, b, fixed_w, fixed_b, groups, own)
+    return out, (x_tiles, w, b, fixed_w, fixed_b, groups, own)
+
+
+def _owned_bwd(res, g_tiles):
+    x_tiles, w, b, fixed_w, fixed_b, groups, own = res
+    expert = groups[0]
+    dx, (dw, db) = _backward_groups(
+        x_tiles,
+        g_tiles,
+        _owned_weights(w, b, fixed_w, fixed_b, expert, own),
+        groups,
+        (jnp.zeros_like(w), jnp.zeros_like(b)),
+        start=lambda g, grads: grads,  # own's groups accumulate in place; others add nothing
+        fold=lambda g, grads, dw_e, db_e: (dw_e, db_e),
+        wanted=lambda g: expert[g] == own,
+    )
+    return dx, dw, db, None, None, None, None
+
+
+owned_matmul.defvjp(_owned_fwd, _owned_bwd)
 
 
 def groups_of(skill: jnp.ndarray, cfg: MoEConfig):
@@ -232,12 +309,21 @@ def groups_of(skill: jnp.ndarray, cfg: MoEConfig):
     return present, start[present], jnp.where(valid, tiles_per[present], 0)
 
 
-def _expert_dense(x_tiles, layer, groups):
-    return grouped_matmul(x_tiles, layer["w"], layer["b"], groups)
+def apply_moe(
+    params: dict,
+    obs: jnp.ndarray,
+    skill: jnp.ndarray,
+    cfg: MoEConfig,
+    fixed: dict | None = None,
+    own=None,
+):
+    """(logits (B, A), value (B,)) with each sample routed to its skill's expert.
 
-
-def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig):
-    """(logits (B, A), value (B,)) with each sample routed to its skill's expert."""
+    With ``fixed`` (parameters of the same layout), expert ``own`` (a () int) is
+    ``params``' (expert-stacked leaves of one row) and every other expert is
+    ``fixed``'s, which takes no gradient: the update of one skill's expert among its
+    plan's (``ScalarConfig.train_experts``). The shared layers are ``params``' either way.
+    """
     x = obs
     for i, layer in enumerate(params["shared"]):
         layout = layout_named(cfg.layout) if i == 0 else None
@@ -248,10 +334,19 @@ def apply_moe(params: dict, obs: jnp.ndarray, skill: jnp.ndarray, cfg: MoEConfig
     total, tile = padded_rows(skill.shape[0], cfg), tile_rows(skill.shape[0], cfg)
     tiles = jnp.zeros((total, x.shape[-1]), x.dtype).at[slot].set(x)
     tiles = tiles.reshape(total // tile, tile, -1)
-    for layer in params["experts"]:
-        tiles = jnp.tanh(_expert_dense(tiles, layer, groups))
-    logits = _expert_dense(tiles, params["actor"], groups).reshape(total, -1)[slot]
-    value = _expert_dense(tiles, params["critic"], groups).reshape(total)[slot]
+
+    def dense(tiles, name, i=None):
+        layer = params[name] if i is None else params[name][i]
+        if fixed is None:
+            return grouped_matmul(tiles, layer["w"], layer["b"], groups)
+        other = jax.lax.stop_gradient(fixed[name] if i is None else fixed[name][i])
+        w, b = layer["w"][0], layer["b"][0]
+        return owned_matmul(tiles, w, b, other["w"], other["b"], groups, own)
+
+    for i in range(len(params["experts"])):
+        tiles = jnp.tanh(dense(tiles, "experts", i))
+    logits = dense(tiles, "actor").reshape(total, -1)[slot]
+    value = dense(tiles, "critic").reshape(total)[slot]
     return logits, value
 
 

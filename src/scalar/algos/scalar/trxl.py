@@ -27,7 +27,7 @@ from flax import struct
 
 from scalar.algos.ppo_trxl import TRXLConfig, check_trxl
 from scalar.algos.scalar.learner import ScalarLearner, ScalarState
-from scalar.algos.scalar.moe import MoEConfig, active_experts, apply_moe
+from scalar.algos.scalar.moe import MoEConfig
 from scalar.algos.scalar.network import BackboneConfig, TRXLSkillNet, trxl_heads
 from scalar.rl.ppo import Batch, ppo_loss
 from scalar.rl.skeleton import Rollout
@@ -56,7 +56,7 @@ class StepRecord:
 @struct.dataclass
 class SkillSteps:
     ppo: Batch  # leaves (T, N, ...)
-    skill: jnp.ndarray  # (T, N) expert index within the compact copy
+    skill: jnp.ndarray  # (T, N) what the loss routes by (``routed_ids``)
     record: StepRecord
 
 
@@ -142,14 +142,16 @@ class ScalarTRXLLearner(ScalarLearner):
 
     def batch(self, state: ScalarState, rollout: Rollout, adv, targets):
         record, start, frontiers = rollout.extras
-        active = active_experts(state.plan, self.network_config)
-        local = jnp.searchsorted(active, record.skill).astype(jnp.int32)
+        local = self.routed_ids(state, record.skill)
         ppo = Batch(rollout.obs, rollout.actions, rollout.log_probs, rollout.values, adv, targets)
         if self.memory_restores:
             frontiers = jnp.swapaxes(frontiers, 0, 1)  # (N, C, M, L, E): split by env
         return SkillSteps(ppo, local, record), (start, frontiers)
 
-    def forward(self, params, steps: SkillSteps, starts):
+    def expert_params(self, params):
+        return params["heads"]
+
+    def forward(self, state: ScalarState, params, steps: SkillSteps, starts):
         """Recompute a minibatch of sequences: (logits (T, B, A), values (T, B), kept (T, B))."""
         start, frontiers = starts
         g, m = self.ppo.window_grad, self.ppo.memory_len
@@ -179,14 +181,14 @@ class ScalarTRXLLearner(ScalarLearner):
         x = recompute_chunks(chunk, start, to_bt(rec.inputs), to_bt(steps.ppo.obs), g, *per_chunk)
         x = x.reshape(b * t, -1)  # (B*T, E), env-major
         skill = to_bt(steps.skill).reshape(-1)
-        logits, values = apply_moe(params["heads"], x, skill, self.compact)
+        logits, values = self.route_experts(state, params, x, skill)
         back = lambda y: to_bt(y.reshape((b, t) + y.shape[1:]))  # noqa: E731 -> (T, B, ...)
         return back(logits), back(values), to_bt(kept)
 
     def loss(self, state: ScalarState, params, minibatch):
         steps, starts = minibatch
         h = state.hyper.ppo
-        logits, values, kept = self.forward(params, steps, starts)
+        logits, values, kept = self.forward(state, params, steps, starts)
         flat = lambda x: x.reshape((-1,) + x.shape[2:])  # noqa: E731
         ppo = jax.tree.map(flat, steps.ppo)
         loss, info = ppo_loss(
