@@ -47,7 +47,10 @@ class TrainRunConfig:
     (False: as any revision does, the paper's "a changed skill restarts"). Measured on
     Eat Plant with food shaping alone (2026-12-21, seed 0), neither taught eating within
     2.6-3M frames: eat_cow 0-1% of fresh episodes with the kept expert (runs/
-    eat-plant-m12b) and with a fresh one (runs/eat-plant-m12c)."""
+    eat-plant-m12b) and with a fresh one (runs/eat-plant-m12c); those agents died of
+    thirst first. With the cause fixed (2026-12-24, seed 0, docs/runs), a kept expert
+    took up drink and food shaping but, shaped for energy, never learnt to sleep in
+    8M frames (Wake Up 0-2%), where a fresh one did (66-88%)."""
     max_retrains: int = 1
     """Algorithm 1: a prerequisite that spends its budget below ``graduate_at``, and
     whose analysis changes nothing, trains this many more
