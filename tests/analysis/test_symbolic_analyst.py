@@ -432,3 +432,73 @@ def test_a_placing_action_that_did_nothing_is_not_the_skills_work():
     assert attribution.made_here(place_table())
     collect = Attribution(KB, KB.skill("Collect Wood"))  # no crafted gain: always its own
     assert collect.made_here(execution("Collect Wood", []))
+
+
+def died_with(first: str, also: tuple[str, ...] = (), count: int = 4, left: float = 2.0):
+    """Deaths from ``first`` with the needs in ``also`` at 0 as well (``first`` ran out
+    first) and the rest at ``left``."""
+    start = {"intrinsic:health": 9, "achievement:PLACE_PLANT": 1}
+    start |= {f"intrinsic:{need}": left for need in NEEDS}
+    changes = [Change(200, "NOOP", {f"intrinsic:{first}": -left})]
+    changes += [Change(250, "NOOP", {f"intrinsic:{need}": -left}) for need in also]
+    changes.append(Change(300, "NOOP", {"intrinsic:health": -9}))
+    return [execution("Eat Plant", changes, start, outcome="death", cause=first)] * count
+
+
+def test_an_exhausted_review_shapes_every_need_the_failures_ended_without():
+    """Eat Plant's first review at ~200 steps: drink ran out first and food with it,
+    energy was low but left. ``first`` pays for drink alone and leaves food to the next
+    review; ``exhausted`` pays for both, and not for energy, which never ran out."""
+    spec = KB.skill("Eat Plant")
+    fails = died_with("drink", ("food",), count=5) + died_with("drink", count=3)
+    first = SymbolicAnalyst(REGISTRY).review(spec, KB, evidence("Eat Plant", fails, "failure"))
+    assert reward_of(first.spec).weighed_needs() == ("drink",)
+    both = SymbolicAnalyst(REGISTRY, survival_needs="exhausted")
+    revision = both.review(spec, KB, evidence("Eat Plant", fails, "failure"))
+    after = reward_of(revision.spec)
+    assert after.weighed_needs() == ("food", "drink") and after.survival == SURVIVAL_SHAPING
+    assert after.discount == SURVIVAL_DISCOUNT and after.drain() == 0.0
+    assert revision.details["exhausted"] == {"food": 5, "drink": 8, "energy": 0}
+    assert revision.details["cause"] == "death (drink)"  # the cause read as before
+    assert "also at 0 at the end of the failures: food 5" in revision.reasons
+    assert any(r.startswith("reward.survival 0 -> 0.1 food+drink") for r in revision.reasons)
+    # the same spec reviewed on the same evidence: nothing left to add
+    again = both.review(revision.spec, KB, evidence("Eat Plant", fails, "failure"))
+    assert again.spec == revision.spec and "already" in again.reasons[-1]
+
+
+def test_an_exhausted_review_shapes_the_next_need_when_the_first_is_paid_for():
+    """A review that finds the deaths still read food, already paid for, but energy at 0
+    in 3 of 8: ``first`` changes nothing (the review period is spent), ``exhausted``
+    adds energy; below a quarter of the failures it is not added."""
+    spec = KB.skill("Eat Plant")
+    fed = (
+        SymbolicAnalyst(REGISTRY)
+        .review(spec, KB, evidence("Eat Plant", died_with("food"), "failure"))
+        .spec
+    )
+    assert reward_of(fed).weighed_needs() == ("food",)
+    fails = died_with("food", ("energy",), count=3) + died_with("food", count=5)
+    kept = SymbolicAnalyst(REGISTRY).review(fed, KB, evidence("Eat Plant", fails, "failure"))
+    assert kept.spec == fed
+    revision = SymbolicAnalyst(REGISTRY, survival_needs="exhausted").review(
+        fed, KB, evidence("Eat Plant", fails, "failure")
+    )
+    assert reward_of(revision.spec).weighed_needs() == ("food", "energy")
+    assert spec_diff(fed, revision.spec) == {
+        "reward": {"survival": ["0.1 food", "0.1 food+energy"]}
+    }
+    assert any(
+        r.startswith("reward.survival 0.1 food -> 0.1 food+energy: each point of energy")
+        for r in revision.reasons
+    )
+    few = died_with("food", ("energy",), count=1) + died_with("food", count=7)
+    below = SymbolicAnalyst(REGISTRY, survival_needs="exhausted").review(
+        fed, KB, evidence("Eat Plant", few, "failure")
+    )
+    assert below.spec == fed
+
+
+def test_an_unknown_survival_review_is_refused():
+    with pytest.raises(ValueError, match="survival_needs must be one of first, exhausted"):
+        SymbolicAnalyst(REGISTRY, survival_needs="all")

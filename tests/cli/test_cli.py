@@ -166,6 +166,7 @@ def test_random_agents_die_and_the_evaluation_says_of_what():
         (["train", "--goal", "place_table", "--max-active", "33"], "--max-active must be in 1"),
         (["train", "--goal", "collect_stone", "--max-active", "2"], "already routes 3 distinct"),
         (["train", "--goal", "place_table", "--train-experts", "all"], "--train-experts must be"),
+        (["train", "--goal", "eat_plant", "--survival-review", "all"], "--survival-review must be"),
         (["bench", "--scalar", "--train-experts", "one"], "--train-experts must be among"),
     ],
 )

@@ -30,6 +30,14 @@ taught Eat Plant's agents to sleep, since food drains more slowly asleep. The sk
 restarts with it. Each later review that finds another need behind the deaths adds
 that need. All three at once would pay for every nap: measured on Eat Plant, agents
 then slept whenever a point of energy was to be had, and zombies killed them asleep.
+
+``survival_needs="exhausted"`` reads the same recording further: besides the need that
+ran out first, it shapes every need not yet paid for that was at 0 at the end of at
+least EXHAUSTED_SHARE of the failures, and when the first need is paid for already it
+shapes those alone. A need the deaths already show exhausted is then not left to the
+next review (Eat Plant's reviews found drink, food and energy a review period apart,
+each a fresh expert, so that its last expert had 10M of 20M frames); one that never
+ran out (energy, while the agents died at ~200 steps) is still not paid for.
 """
 
 from __future__ import annotations
@@ -50,6 +58,8 @@ from scalar.analysis.revision import (
 from scalar.analysis.trajectory import Execution
 from scalar.skills.expressions import CountExpr
 from scalar.skills.schema import (
+    NEED_NAMES,
+    SURVIVAL_SHAPING,
     KnowledgeBase,
     SkillSpec,
     reward_of,
@@ -63,13 +73,28 @@ GATHERED_FROM = {"wood": "TREE", "sapling": "GRASS", "drink": "WATER"}
 
 TOOL_ORDER = ("pickaxe", "sword")
 
+SURVIVAL_REVIEWS = ("first", "exhausted")
+"""What a survival review shapes: the need that ran out first, or every need the
+failures show exhausted (see the module's note)."""
+
+EXHAUSTED_SHARE = 0.25
+"""``exhausted``: the share of the failures a need must be at 0 at the end of."""
+
 
 class SymbolicAnalyst:
     name = "symbolic"
 
-    def __init__(self, registry: FactorRegistry, min_successes: int = 1):
+    def __init__(
+        self, registry: FactorRegistry, min_successes: int = 1, survival_needs: str = "first"
+    ):
+        if survival_needs not in SURVIVAL_REVIEWS:
+            raise ValueError(
+                f"survival_needs must be one of {', '.join(SURVIVAL_REVIEWS)}, "
+                f"got {survival_needs!r}"
+            )
         self.registry = registry
         self.min_successes = min_successes
+        self.survival_needs = survival_needs
 
     def review(self, spec: SkillSpec, kb: KnowledgeBase, evidence: Evidence) -> Revision | None:
         if evidence.kind == "success":
@@ -123,7 +148,12 @@ class SymbolicAnalyst:
         header = f"dominant failure: {cause} in {share:.0%} of {len(fails)} failures"
         if cause in SURVIVAL_CAUSES:
             details = {"cause": cause, "share": share}
-            return survival_revision(spec, SURVIVAL_CAUSES[cause], self.name, header, details)
+            needs = [SURVIVAL_CAUSES[cause]]
+            if self.survival_needs == "exhausted":
+                out = exhausted(fails)
+                details["exhausted"] = out
+                needs += also_exhausted(spec, needs[0], out, len(fails))
+            return survival_revision(spec, needs, self.name, header, details)
         wanted = self.remedies(cause, spec, kb, fails)
         requirements = dict(spec.requirements)
         for key in wanted:
@@ -179,18 +209,52 @@ SURVIVAL_NOTE = (
 )
 
 
+def exhausted(fails: list[Execution]) -> dict[str, int]:
+    """Per need, the failures that ended with it at 0 (a death from another cause too)."""
+    return {
+        need: sum(e.z_end.get(f"intrinsic:{need}", 1.0) <= 0 for e in fails) for need in NEED_NAMES
+    }
+
+
+def also_exhausted(spec: SkillSpec, first: str, out: dict[str, int], failures: int) -> list[str]:
+    """The needs besides ``first`` that ``spec`` does not pay for yet and that were at 0
+    at the end of at least EXHAUSTED_SHARE of ``failures``, the most often first."""
+    paid = _paid(spec)
+    found = [
+        need
+        for need in NEED_NAMES
+        if need != first and need not in paid and out[need] >= EXHAUSTED_SHARE * failures
+    ]
+    return sorted(found, key=lambda need: -out[need])
+
+
+def _paid(spec: SkillSpec) -> set[str]:
+    """The needs ``spec``'s reward pays for restoring."""
+    reward = reward_of(spec)
+    return set(reward.weighed_needs()) if reward.survival >= SURVIVAL_SHAPING else set()
+
+
 def survival_revision(
-    spec: SkillSpec, need: str, analyst: str, header: str, details: dict
+    spec: SkillSpec, needs: str | list[str], analyst: str, header: str, details: dict
 ) -> Revision:
-    """The answer to deaths from ``need``: the skill's reward pays for it
-    (SURVIVAL_SHAPING, that need added to the ones it weighs), or, when it already
-    does, an unchanged spec with the reasons."""
-    revised = shaped_for_survival(spec, need)
+    """The answer to deaths from ``needs`` (the first the one they died of): the skill's
+    reward pays for each (SURVIVAL_SHAPING, added to the ones it weighs), or, when it
+    already does, an unchanged spec with the reasons."""
+    needs = [needs] if isinstance(needs, str) else list(needs)
+    revised = spec
+    for need in needs:
+        revised = shaped_for_survival(revised, need)
+    paid = _paid(spec)
+    need = "+".join([n for n in needs if n not in paid] or needs)
     before, after = survival_text(reward_of(spec)), survival_text(reward_of(revised))
     if revised == spec:
         note = f"reward.survival already pays for {need} ({before}): the skill trains on"
         return Revision(spec, analyst, (header, SURVIVAL_NOTE, note), details)
     changes = []
+    if len(needs) > 1:
+        counts = details.get("exhausted", {})
+        shown = ", ".join(f"{n} {counts[n]}" for n in needs[1:] if n in counts)
+        changes.append(f"also at 0 at the end of the failures: {shown}")
     if before != after:
         change = f"reward.survival {before} -> {after}: each point of {need} restored pays"
         if reward_of(revised).drain():  # a skill shaped before survival_drain existed

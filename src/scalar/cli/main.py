@@ -157,6 +157,11 @@ def train_cmd(
         help="A revision of a skill's reward alone (survival shaping) trains on the same "
         "expert, or (the default) a fresh one as a restart does.",
     ),
+    survival_review: str = typer.Option(
+        "first",
+        help="What a review of deaths from a need shapes: first (the need that ran out "
+        "first) or exhausted (also every need at 0 at the end of a quarter of the failures).",
+    ),
     train_experts: str = typer.Option(
         "plan",
         help="Experts an update trains: plan (every skill that acted, on its own samples, "
@@ -166,10 +171,15 @@ def train_cmd(
 ) -> None:
     """Train SCALAR toward a goal: plan, train each skill with its prerequisites, graduate."""
     from scalar.algos.scalar.review import AnalysisConfig
+    from scalar.analysis.symbolic_analyst import SURVIVAL_REVIEWS
     from scalar.experiments.rundir import RunDir, RunDirError
 
     if analysis_k <= 0:
         fail(f"--analysis-k must be > 0, got {analysis_k}")
+    if survival_review not in SURVIVAL_REVIEWS:
+        fail(
+            f"--survival-review must be one of {', '.join(SURVIVAL_REVIEWS)}, got {survival_review!r}"
+        )
     settings = llm_settings(
         llm, llm_base_url, llm_offline, llm_budget_usd, llm_cache, llm_price_in, llm_price_out
     )
@@ -185,7 +195,7 @@ def train_cmd(
         num_envs,
         hidden,
         seed,
-        AnalysisConfig(enabled=analysis, k=analysis_k),
+        AnalysisConfig(enabled=analysis, k=analysis_k, survival_needs=survival_review),
         settings,
         backbone,
         tuple(overrides),

@@ -394,3 +394,27 @@ def test_reshape_keeps_expert_is_recorded_and_older_configs_keep_their_meaning(t
     made = configs_of_train(tmp_path, [], ["--reshape-keeps-expert"])
     assert [c.reshape_keeps_expert for _, c in made] == [False, True]
     assert [saved["reshape_keeps_expert"] for saved, _ in made] == [False, True]
+
+
+def test_survival_review_is_recorded_and_reaches_the_analyst(tmp_path):
+    """``--survival-review`` is stored in config.json (older configs read ``first``), a
+    bad stored value is a ValueError naming the field, and the run's analyst is built
+    with it."""
+    from scalar.algos.scalar.run_analyst import build_analyst
+    from scalar.analysis.symbolic_analyst import SymbolicAnalyst
+    from scalar.symbolic.registry import get_registry
+
+    made = configs_of_train(tmp_path, [], ["--survival-review", "exhausted"])
+    assert [saved["analysis"]["survival_needs"] for saved, _ in made] == ["first", "exhausted"]
+    assert [c.analysis.survival_needs for _, c in made] == ["first", "exhausted"]
+    cfg = made[1][0]
+    old = cfg | {"analysis": {k: v for k, v in cfg["analysis"].items() if k != "survival_needs"}}
+    assert TrainRunConfig.from_dict(old).analysis.survival_needs == "first"
+    bad = cfg | {"analysis": cfg["analysis"] | {"survival_needs": "every"}}
+    with pytest.raises(ValueError, match="analysis.survival_needs must be one of"):
+        TrainRunConfig.from_dict(bad)
+    parsed = made[1][1]
+    analyst = build_analyst(
+        parsed.llm, True, get_registry("classic"), tmp_path, parsed.analysis.survival_needs
+    )
+    assert isinstance(analyst, SymbolicAnalyst) and analyst.survival_needs == "exhausted"

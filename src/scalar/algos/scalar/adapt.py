@@ -49,7 +49,9 @@ def analyze_run(
         raise ValueError(f"{run.path}: no trained skill to analyse yet")
     kb = parse_kb(library.kb)
     env = CraftaxEnv(cfg.env)
-    analyst = analyst or build_analyst(cfg.llm, True, env.registry, run.path)
+    analyst = analyst or build_analyst(
+        cfg.llm, True, env.registry, run.path, cfg.analysis.survival_needs
+    )
     scalar = replace(cfg.scalar, max_active=library.moe.max_active)  # routing as trained
     learner = make_learner(env, cfg.ppo, scalar, cfg.frames_per_skill, reset_prob=0.0)
     steps = []

@@ -94,7 +94,9 @@ def train_scalar(
     env = CraftaxEnv(cfg.env)
     registry = env.registry
     merge = cfg.ephemeral_substitution
-    analyst = analyst or build_analyst(cfg.llm, cfg.analysis.enabled, registry, run.path)
+    analyst = analyst or build_analyst(
+        cfg.llm, cfg.analysis.enabled, registry, run.path, cfg.analysis.survival_needs
+    )
     lib_path = run.path / "library"
     library = load_library(lib_path) if lib_path.exists() else None
     kb = parse_kb(library.kb) if library else load_run_kb(cfg)

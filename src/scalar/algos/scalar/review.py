@@ -29,6 +29,7 @@ from scalar.algos.scalar.steadiness import CountHistory
 from scalar.analysis.attribution import Attribution, absorbed_part
 from scalar.analysis.recordings import concat, extract
 from scalar.analysis.revision import Analyst, Evidence, Revision, spec_diff
+from scalar.analysis.symbolic_analyst import SURVIVAL_REVIEWS
 from scalar.analysis.trajectory import Execution, render_many
 from scalar.experiments.rundir import RunDir
 from scalar.planner import PlanningError
@@ -65,6 +66,18 @@ class AnalysisConfig:
     max_count_changes: int = 2
     """Changes one skill's count of one item may have in a run; later ones are refused
     (an oscillating count stops restarting its skill)."""
+    survival_needs: str = "first"
+    """What a review of deaths from a need shapes (``--survival-review``): ``first``, the
+    need that ran out first; ``exhausted``, with it every need not yet paid for that was
+    at 0 at the end of a quarter of the failures (the symbolic analyst's
+    SURVIVAL_REVIEWS)."""
+
+    def __post_init__(self):
+        if self.survival_needs not in SURVIVAL_REVIEWS:
+            raise ValueError(
+                f"analysis.survival_needs must be one of {', '.join(SURVIVAL_REVIEWS)}, "
+                f"got {self.survival_needs!r}"
+            )
 
 
 @dataclass

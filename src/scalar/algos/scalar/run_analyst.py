@@ -28,12 +28,18 @@ class LLMSettings:
 
 
 def build_analyst(
-    llm: LLMSettings, enabled: bool, registry: FactorRegistry, run_path: Path
+    llm: LLMSettings,
+    enabled: bool,
+    registry: FactorRegistry,
+    run_path: Path,
+    survival_needs: str = "first",
 ) -> Analyst:
-    """The analyst of a run; the LLM client logs to RUN_DIR/llm_calls.jsonl."""
+    """The analyst of a run; the LLM client logs to RUN_DIR/llm_calls.jsonl.
+    ``survival_needs``: the symbolic analyst's survival review (SURVIVAL_REVIEWS); an
+    LLM's answer names one need, the one the deaths point to."""
     if not enabled:
         return NoOpAnalyst()
-    symbolic = SymbolicAnalyst(registry)
+    symbolic = SymbolicAnalyst(registry, survival_needs=survival_needs)
     if llm.spec == "none":
         return symbolic
     from scalar.llm import make_client
