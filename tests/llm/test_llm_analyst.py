@@ -228,3 +228,33 @@ def test_an_llm_answer_to_death_by_a_need_shapes_the_reward(kb, learn) -> None:
     assert f"reward.survival 0 -> {SURVIVAL_SHAPING:g} drink" in revision.reasons
     assert reward_of(revision.spec).discount == SURVIVAL_DISCOUNT  # the wait's horizon
     assert f"reward.discount run's -> {SURVIVAL_DISCOUNT:g}" in revision.reasons
+
+
+def test_an_exhausted_llm_review_pays_for_every_need_the_failures_ended_without(kb) -> None:
+    """With ``survival_needs="exhausted"`` the LLM's ``learn_survival`` answer is applied
+    as the symbolic analyst applies it: drink (what the agents died of) and food, at 0
+    at the end of both failures; energy, left, is not paid for."""
+    dry = Execution(
+        skill="Eat Plant",
+        n=1,
+        outcome="death",
+        z_start={"achievement:PLACE_PLANT": 1},
+        z_end={"intrinsic:drink": 0, "intrinsic:food": 0, "intrinsic:energy": 3},
+        changes=(
+            Change(180, "NOOP", {"intrinsic:drink": -1}),
+            Change(190, "NOOP", {"intrinsic:food": -1}),
+        ),
+        action_counts={"NOOP": 200},
+        length=201,
+        death_cause="drink",
+    )
+    reply = answer("Eat Plant", failure_analysis="Thirst and hunger.", learn_survival=True)
+    provider = ScriptedProvider([reply])
+    client = LLMClient(provider, sleep=lambda _: None)
+    analyst = LLMAnalyst(client, REGISTRY, survival_needs="exhausted")
+    evidence = Evidence(kind="failure", skill="Eat Plant", n=1, executions=(dry,) * 2)
+    revision = analyst.review(kb.skill("Eat Plant"), kb, evidence)
+    assert revision is not None
+    assert reward_of(revision.spec).weighed_needs() == ("food", "drink")
+    with pytest.raises(ValueError, match="survival_needs must be one of"):
+        LLMAnalyst(client, REGISTRY, survival_needs="all")

@@ -18,9 +18,12 @@ from typing import TYPE_CHECKING, Any
 from scalar.analysis.attribution import Attribution
 from scalar.analysis.revision import Evidence, Revision, apply_rules, provided_gains
 from scalar.analysis.symbolic_analyst import (
+    SURVIVAL_REVIEWS,
     SymbolicAnalyst,
+    also_exhausted,
     death_need,
     discount_text,
+    exhausted,
     failure_summary,
 )
 from scalar.analysis.trajectory import render_many
@@ -86,7 +89,13 @@ class LLMAnalyst:
         *,
         max_repairs: int = 2,
         max_executions: int = MAX_EXECUTIONS,
+        survival_needs: str = "first",
     ) -> None:
+        if survival_needs not in SURVIVAL_REVIEWS:
+            raise ValueError(f"survival_needs must be one of {', '.join(SURVIVAL_REVIEWS)}")
+        self.survival_needs = survival_needs
+        """With ``learn_survival``: the need the deaths point to, or (``exhausted``) with it
+        every unpaid need the failures ended without, as the symbolic analyst has it."""
         self.client = client
         self.registry = registry
         self.max_repairs = max_repairs
@@ -196,7 +205,11 @@ class LLMAnalyst:
             fails = [e for e in evidence.executions if not e.success]
             block = SymbolicAnalyst(self.registry).target_block(spec)
             # the need the recorded deaths point to; all three when none dominates
-            gained = shaped_for_survival(gained, death_need(fails, block))
+            need = death_need(fails, block)
+            gained = shaped_for_survival(gained, need)
+            if need is not None and self.survival_needs == "exhausted":
+                for other in also_exhausted(gained, need, exhausted(fails), len(fails)):
+                    gained = shaped_for_survival(gained, other)
         gained = SkillSpec.model_validate(gained.model_dump(mode="json"))
         revised, rule_notes = apply_rules(gained, req, cons, evidence, kb, self.registry)
         errors = [p for p in skill_problems(revised, self.registry) if p.severity == "error"]

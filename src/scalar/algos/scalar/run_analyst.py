@@ -35,8 +35,8 @@ def build_analyst(
     survival_needs: str = "first",
 ) -> Analyst:
     """The analyst of a run; the LLM client logs to RUN_DIR/llm_calls.jsonl.
-    ``survival_needs``: the symbolic analyst's survival review (SURVIVAL_REVIEWS); an
-    LLM's answer names one need, the one the deaths point to."""
+    ``survival_needs``: what a survival review pays for (SURVIVAL_REVIEWS), for the
+    symbolic analyst and for an LLM's ``learn_survival`` answer alike."""
     if not enabled:
         return NoOpAnalyst()
     symbolic = SymbolicAnalyst(registry, survival_needs=survival_needs)
@@ -55,4 +55,4 @@ def build_analyst(
         price_in=llm.price_in,
         price_out=llm.price_out,
     )
-    return CrossChecked(LLMAnalyst(client, registry), symbolic)
+    return CrossChecked(LLMAnalyst(client, registry, survival_needs=survival_needs), symbolic)
