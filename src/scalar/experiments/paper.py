@@ -181,6 +181,23 @@ def experts_cells(setting: Setting) -> list[Cell]:
     return _sweep(setting, "--train-experts", tuple(rows), "experts", rows.get)
 
 
+def survival_cells(setting: Setting) -> list[Cell]:
+    """What a review of deaths from a need pays for, ``--survival-review``: the need that
+    ran out first, or every need the failures ended without. On Eat Plant (any scale),
+    with the placing a step of its own (``--no-ephemeral-substitution``, as its runs in
+    docs/results.md), so that the plant is placed by a rewarded skill."""
+    goal = _goal(setting, {"smoke": "eat_plant", "cpu": "eat_plant", "paper": "eat_plant"})
+    rows = {"first": "the need that ran out first", "exhausted": "every need run out"}
+    return [
+        Cell(
+            f"survival-{v}",
+            {"row": rows[v], "column": goal},
+            _train(setting, goal, "--no-ephemeral-substitution", "--survival-review", v),
+        )
+        for v in rows
+    ]
+
+
 def analysis_cells(setting: Setting) -> list[Cell]:
     """Without trajectory analysis, and Figure 3's resources before the goal."""
     goal = _goal(
@@ -276,6 +293,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment(
             "experts", "Experts trained per update: the plan's or the target's", experts_cells
         ),
+        Experiment("survival", "Survival reviews: the first need run out, or all", survival_cells),
         Experiment("analysis", "Trajectory analysis, and Figure 3's resources", analysis_cells),
     )
 }
