@@ -176,6 +176,8 @@ def cases(tmp: Path) -> list[tuple[str, str, list[str]]]:
         ["train", "--goal", "place_table", "--llm-budget-usd", "-1"],
         ["train", "--goal", "place_table", "--backbone", "lstm"],
         ["train", "--goal", "place_table", "--no-memory-restores"],
+        ["train", "--goal", "place_table", "--train-experts", "all"],
+        ["train", "--goal", "eat_plant", "--survival-review", "every"],
         ["eval", "--random", "--episodes", "0"],
         ["eval", "--random", "--max-steps", "-1"],
         ["eval", "--random", "--out", str(tmp)],
