@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from scalar.cli.main import app
-from scalar.experiments.paper import EXPERIMENTS, SCALES, Setting
+from scalar.experiments.paper import EXPERIMENTS, SCALES, Setting, experiment_scale
 from scalar.experiments.runner import ExperimentError, cell_state, run_experiment, waves
 
 
@@ -104,6 +104,8 @@ def test_frames_per_skill_and_eval_every_resize_a_scale(tmp_path, monkeypatch):
     assert result.exit_code == 2 and "frames_per_skill=500000, not 400000" in result.output
     result = cli.invoke(app, [*args, "--frames-per-skill", "0"])
     assert result.exit_code == 2 and "--frames-per-skill must be >= 1" in result.output
+    result = cli.invoke(app, [*args, "--total-frames", "0"])
+    assert result.exit_code == 2 and "--total-frames must be >= 1" in result.output
     result = cli.invoke(app, [*args, "--eval-every", "-1"])
     assert result.exit_code == 2 and "--eval-every must be >= 0" in result.output
 
@@ -240,3 +242,39 @@ def test_on_ray_a_killed_run_is_resumed_from_its_directory(tmp_path):
     records = json.loads((victim / "library" / "meta.json").read_text())["records"]
     assert [r["skill"] for r in records] == ["Collect Wood", "Place Table"]
     assert all(c["values"] for c in results["cells"])
+
+
+def test_survival_at_cpu_scale_gives_eat_plant_its_wait(tmp_path, monkeypatch):
+    """At the cpu scale's 1M frames per skill and no total, Eat Plant's goal would stop
+    after 1M frames, long before its ~600-step wait is learnt (docs/results.md: 0% to
+    13M). The survival experiment carries its own cpu budget, that of the eat_plant
+    runs in docs/results.md; the command line's sizes still override it, and
+    --total-frames is recorded like the other sizes."""
+    cells = EXPERIMENTS["survival"].cells(Setting("classic", experiment_scale("survival", "cpu")))
+    assert {c.key for c in cells} == {"survival-first", "survival-exhausted"}
+    for cell in cells:
+        argv = shlex.join(cell.argv)
+        assert "--goal eat_plant" in argv and "--max-active 12" in argv
+        assert "--total-frames 20000000" in argv and "--frames-per-skill 2000000" in argv
+        assert "--eval-every 1000000" in argv and "--no-ephemeral-substitution" in argv
+    # other experiments keep the scale's sizes; asked sizes win over the experiment's
+    assert experiment_scale("reset", "cpu") == SCALES["cpu"]
+    asked = experiment_scale("survival", "cpu", total_frames=30_000_000, eval_every=None)
+    assert asked.total_frames == 30_000_000 and asked.eval_every == 1_000_000
+    assert experiment_scale("survival", "paper").total_frames == 1_000_000_000
+
+    from scalar.experiments import runner as runner_mod
+
+    def run_nothing(cells, *args, **kwargs):
+        raise ExperimentError("stopped before its first run")
+
+    monkeypatch.setattr(runner_mod, "run_local", run_nothing)
+    cli = CliRunner()
+    args = ["experiment", "survival", "--scale", "cpu", "--seeds", "1", "--out", str(tmp_path)]
+    result = cli.invoke(app, [*args, "--total-frames", "30000000"])
+    assert result.exit_code == 2 and "stopped before its first run" in result.output
+    spec = json.loads((tmp_path / "experiment.json").read_text())
+    assert spec["total_frames"] == 30_000_000 and spec["frames_per_skill"] == 2_000_000
+    assert all("--total-frames 30000000" in shlex.join(c["argv"]) for c in spec["cells"])
+    result = cli.invoke(app, args)
+    assert result.exit_code == 2 and "total_frames=30000000, not 20000000" in result.output

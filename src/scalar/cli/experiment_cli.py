@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -12,7 +11,8 @@ from scalar.cli.common import check_env, console, fail
 
 def experiment_cmd(
     name: str = typer.Argument(
-        ..., help="main, recipes, reset, graduation, sharing, experts or analysis."
+        ...,
+        help="main, recipes, reset, graduation, sharing, experts, survival or analysis.",
     ),
     env: str = typer.Option("classic", help="classic or craftax."),
     scale: str = typer.Option(
@@ -33,6 +33,11 @@ def experiment_cmd(
     frames_per_skill: int | None = typer.Option(
         None, help="Frames per skill of its SCALAR runs, instead of the scale's (cpu: 1M)."
     ),
+    total_frames: int | None = typer.Option(
+        None,
+        help="Frames in all for each SCALAR run, the goal taking what remains "
+        "(default: the scale's; paper 1e9, cpu none but for survival's 20M).",
+    ),
     eval_every: int | None = typer.Option(
         None, help="A curve point every N frames in each run (0: no curves); default the scale's."
     ),
@@ -43,7 +48,7 @@ def experiment_cmd(
 ) -> None:
     """Run (or resume) one of the paper's experiments: its runs, results.json, table.md,
     table.csv and figures/ in one directory. A rerun skips what finished."""
-    from scalar.experiments.paper import EXPERIMENTS, SCALES, Setting
+    from scalar.experiments.paper import EXPERIMENTS, SCALES, Setting, experiment_scale
     from scalar.experiments.runner import ExperimentError, run_experiment
 
     check_env(env)
@@ -59,10 +64,17 @@ def experiment_cmd(
         fail(f"--seeds must be >= 1, got {seeds}")
     if frames_per_skill is not None and frames_per_skill < 1:
         fail(f"--frames-per-skill must be >= 1, got {frames_per_skill}")
+    if total_frames is not None and total_frames < 1:
+        fail(f"--total-frames must be >= 1, got {total_frames}")
     if eval_every is not None and eval_every < 0:
         fail(f"--eval-every must be >= 0, got {eval_every}")
-    changes = {"frames_per_skill": frames_per_skill, "eval_every": eval_every}
-    sized = replace(SCALES[scale], **{k: v for k, v in changes.items() if v is not None})
+    sized = experiment_scale(
+        name,
+        scale,
+        frames_per_skill=frames_per_skill,
+        total_frames=total_frames,
+        eval_every=eval_every,
+    )
     setting = Setting(env, sized, goal, str(kb.absolute()) if kb else None)
     exp_dir = out or Path("runs") / f"exp-{name}-{env}-{scale}"
     console.print(f"experiment {name} ({EXPERIMENTS[name].title}) into {exp_dir}")

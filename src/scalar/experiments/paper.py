@@ -20,7 +20,7 @@ Scales:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,17 @@ class Experiment:
     cells: Callable[[Setting], list[Cell]]
     table: dict = field(default_factory=dict)
     """How the table reads: {"rows": label, "columns": label, "value": "goal"|...}."""
+    sizes: dict[str, dict[str, int]] = field(default_factory=dict)
+    """Per scale, the budget its goal needs in place of the scale's (Eat Plant's wait
+    does not fit the ``cpu`` scale's 1M frames per skill): ``frames_per_skill``,
+    ``total_frames``, ``eval_every``. The command line's sizes override both."""
+
+
+def experiment_scale(name: str, scale: str, **asked: int | None) -> Scale:
+    """The scale experiment ``name`` runs at: the scale's sizes, then the experiment's
+    own for that scale, then what the command line asked for (``None``: not asked)."""
+    sized = replace(SCALES[scale], **EXPERIMENTS[name].sizes.get(scale, {}))
+    return replace(sized, **{k: v for k, v in asked.items() if v is not None})
 
 
 def _goal(setting: Setting, default: dict[str, str]) -> str:
@@ -188,12 +199,10 @@ def survival_cells(setting: Setting) -> list[Cell]:
     docs/results.md), so that the plant is placed by a rewarded skill."""
     goal = _goal(setting, {"smoke": "eat_plant", "cpu": "eat_plant", "paper": "eat_plant"})
     rows = {"first": "the need that ran out first", "exhausted": "every need run out"}
+    # with a stone sword the plan routes 9 distinct skills, over the default bound of 8
+    flags = ("--no-ephemeral-substitution", "--max-active", "12", "--survival-review")
     return [
-        Cell(
-            f"survival-{v}",
-            {"row": rows[v], "column": goal},
-            _train(setting, goal, "--no-ephemeral-substitution", "--survival-review", v),
-        )
+        Cell(f"survival-{v}", {"row": rows[v], "column": goal}, _train(setting, goal, *flags, v))
         for v in rows
     ]
 
@@ -293,7 +302,19 @@ EXPERIMENTS: dict[str, Experiment] = {
         Experiment(
             "experts", "Experts trained per update: the plan's or the target's", experts_cells
         ),
-        Experiment("survival", "Survival reviews: the first need run out, or all", survival_cells),
+        Experiment(
+            "survival",
+            "Survival reviews: the first need run out, or all",
+            survival_cells,
+            # docs/results.md's eat_plant runs: 20M in all, 2M per prerequisite
+            sizes={
+                "cpu": {
+                    "frames_per_skill": 2_000_000,
+                    "total_frames": 20_000_000,
+                    "eval_every": 1_000_000,
+                }
+            },
+        ),
         Experiment("analysis", "Trajectory analysis, and Figure 3's resources", analysis_cells),
     )
 }

@@ -213,13 +213,14 @@ def experiment_spec(exp: Experiment, setting: Setting, seeds: int, cells: list[C
         "kb": setting.kb,
         "seeds": seeds,
         "frames_per_skill": setting.scale.frames_per_skill,
+        "total_frames": setting.scale.total_frames,
         "eval_every": setting.scale.eval_every,
         "cells": [asdict(c) for c in cells],
     }
 
 
 SPEC_KEYS = ("experiment", "env", "scale", "goal", "kb", "seeds")
-SIZE_KEYS = ("frames_per_skill", "eval_every")
+SIZE_KEYS = ("frames_per_skill", "total_frames", "eval_every")
 """What a rerun must ask for as the experiment directory's ``experiment.json`` did."""
 
 
