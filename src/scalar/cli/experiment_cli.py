@@ -31,7 +31,8 @@ def experiment_cmd(
         None, help="Experiment directory (default: runs/exp-NAME-...)."
     ),
     frames_per_skill: int | None = typer.Option(
-        None, help="Frames per skill of its SCALAR runs, instead of the scale's (cpu: 1M)."
+        None,
+        help="Frames per skill of its SCALAR runs, instead of the scale's (cpu: 1M, survival 2M).",
     ),
     total_frames: int | None = typer.Option(
         None,
