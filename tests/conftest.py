@@ -107,6 +107,13 @@ def network_guard(monkeypatch: pytest.MonkeyPatch) -> Iterator[NetworkGuard]:
     assert not guard.blocked, f"a test tried to leave loopback: {guard.blocked}"
 
 
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Files this test's compilations under its id (SCALAR_COMPILE_REPORT, jaxcache)."""
+    jaxcache.label = item.nodeid
+    return (yield)
+
+
 @pytest.fixture(scope="session")
 def classic_env():
     from scalar.envs.craftax import make_env
