@@ -19,6 +19,9 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
 # real runs keep every optimisation. SCALAR_TEST_OPTIMIZE=1 turns them back on.
 if os.environ.get("SCALAR_TEST_OPTIMIZE") != "1":
     os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+# Every program goes to the persistent cache, sub-second ones too: a test's eager ops and
+# small jits recur in the other worker and in every CLI process a test starts.
+os.environ.setdefault("SCALAR_JAX_CACHE_MIN_SECS", "0")
 
 import ipaddress  # noqa: E402
 import socket  # noqa: E402

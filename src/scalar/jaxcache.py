@@ -34,6 +34,21 @@ def cache_dir() -> Path:
     return Path(os.environ.get("SCALAR_JAX_CACHE", Path.home() / ".cache" / "scalar" / "jax"))
 
 
+def min_compile_secs() -> float:
+    """Programs that compile faster than this are not written to the cache:
+    ``SCALAR_JAX_CACHE_MIN_SECS``, 1 s unless set (the tests set 0, see tests/conftest.py)."""
+    raw = os.environ.get("SCALAR_JAX_CACHE_MIN_SECS", "1.0")
+    try:
+        value = float(raw)
+    except ValueError:
+        raise SystemExit(
+            f"SCALAR_JAX_CACHE_MIN_SECS must be a number of seconds, got {raw!r}"
+        ) from None
+    if not value >= 0:
+        raise SystemExit(f"SCALAR_JAX_CACHE_MIN_SECS must be >= 0, got {raw!r}")
+    return value
+
+
 def enable() -> Path | None:
     """Turn the cache on (idempotent); ``SCALAR_JAX_CACHE=off`` disables it."""
     report = os.environ.get("SCALAR_COMPILE_REPORT")
@@ -46,7 +61,7 @@ def enable() -> Path | None:
     path = cache_dir()
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min_compile_secs())
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
 
