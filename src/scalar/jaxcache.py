@@ -41,11 +41,11 @@ def min_compile_secs() -> float:
     try:
         value = float(raw)
     except ValueError:
-        raise SystemExit(
+        raise ValueError(
             f"SCALAR_JAX_CACHE_MIN_SECS must be a number of seconds, got {raw!r}"
         ) from None
     if not value >= 0:
-        raise SystemExit(f"SCALAR_JAX_CACHE_MIN_SECS must be >= 0, got {raw!r}")
+        raise ValueError(f"SCALAR_JAX_CACHE_MIN_SECS must be >= 0, got {raw!r}")
     return value
 
 

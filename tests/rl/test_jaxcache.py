@@ -18,8 +18,22 @@ def test_min_compile_secs_reads_the_environment(monkeypatch):
     assert jaxcache.min_compile_secs() == 0.0
     for bad in ("soon", "-1", "nan"):
         monkeypatch.setenv("SCALAR_JAX_CACHE_MIN_SECS", bad)
-        with pytest.raises(SystemExit, match="SCALAR_JAX_CACHE_MIN_SECS must be"):
+        with pytest.raises(ValueError, match="SCALAR_JAX_CACHE_MIN_SECS must be"):
             jaxcache.min_compile_secs()
+
+
+def test_a_bad_cache_setting_stops_the_cli_before_it_makes_a_run(tmp_path):
+    env = {**os.environ, "SCALAR_JAX_CACHE_MIN_SECS": "soon"}
+    out = tmp_path / "run"
+    argv = ["baseline", "ppo-fc", "--frames", "256", "--preset", "smoke", "--out", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "scalar", *argv], env=env, capture_output=True, text=True
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "error: SCALAR_JAX_CACHE_MIN_SECS must be a number of seconds, got 'soon'"
+    ]
+    assert not out.exists()
 
 
 def test_the_tests_cache_every_program():

@@ -353,6 +353,13 @@ _register_commands()
 
 
 def main() -> None:
+    from scalar import jaxcache
+
+    try:  # the environment's settings, before any command creates or marks a run
+        jaxcache.min_compile_secs()
+    except ValueError as err:
+        console.print(f"[bold red]error:[/] {err}", highlight=False, soft_wrap=True)
+        raise SystemExit(2) from None
     app()
 
 
