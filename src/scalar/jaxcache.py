@@ -3,7 +3,7 @@
 ``SCALAR_COMPILE_REPORT=DIR`` also records, in every process that enables the cache
 (the test workers and the CLI processes tests start), how long JAX spent tracing,
 lowering and compiling each program and whether the persistent cache answered, and
-writes it at exit to ``DIR/compile-<pid>.jsonl``, one line per event, labelled with
+writes it at a normal exit (a killed process writes nothing) to ``DIR/compile-<pid>.jsonl``, one line per event, labelled with
 ``label`` (the running test's id under pytest, the command line otherwise).
 ``python -m scalar.jaxcache DIR`` sums such a directory: where a cold suite's
 compilation time goes.
@@ -18,7 +18,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-label = " ".join(Path(sys.argv[0]).name.split()[:1] + sys.argv[1:3])
+label = " ".join([Path(sys.argv[0]).name, *sys.argv[1:3]])
 """What the compile report files the next events under (a test id, set by the tests)."""
 
 _EVENTS = {
