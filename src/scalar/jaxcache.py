@@ -3,8 +3,9 @@
 ``SCALAR_COMPILE_REPORT=DIR`` also records, in every process that enables the cache
 (the test workers and the CLI processes tests start), how long JAX spent tracing,
 lowering and compiling each program and whether the persistent cache answered, and
-writes it at a normal exit (a killed process writes nothing) to ``DIR/compile-<pid>.jsonl``, one line per event, labelled with
-``label`` (the running test's id under pytest, the command line otherwise).
+writes it at a normal exit (a killed process writes nothing) to
+``DIR/compile-<pid>.jsonl``, one line per event, labelled with ``label`` (the running
+test's id under pytest, the command line otherwise).
 ``python -m scalar.jaxcache DIR`` sums such a directory: where a cold suite's
 compilation time goes.
 """
@@ -12,6 +13,7 @@ compilation time goes.
 from __future__ import annotations
 
 import atexit
+import functools
 import json
 import os
 import sys
@@ -27,7 +29,6 @@ _EVENTS = {
     "/jax/core/compile/backend_compile_duration": "compile",
     "/jax/compilation_cache/compile_time_saved_sec": "saved",
 }
-_reporting = False
 
 
 def cache_dir() -> Path:
@@ -66,11 +67,8 @@ def enable() -> Path | None:
     return path
 
 
+@functools.cache  # one listener a process, however often the cache is turned on
 def _report_to(directory: Path) -> None:
-    global _reporting
-    if _reporting:
-        return
-    _reporting = True
     from jax import monitoring
 
     events: list[tuple[str, str, str, float]] = []
