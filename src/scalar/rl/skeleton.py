@@ -194,19 +194,18 @@ def finite_or(new, old, loss: Any):
     ``new`` and ``old`` are trees of one structure. One NaN in a shared layer would
     reach every expert, and the checkpoint after it, so such an update never lands."""
     ok = all_finite((loss, new))
-    return jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old), ok
+    return jax.lax.cond(ok, lambda: new, lambda: old), ok
 
 
 def keep_if_finite(new, old, loss: Any, fields=("params", "opt_state", "aux")):
     """``new`` with ``fields`` taken from ``old`` unless the loss and the new parameters
     are all finite; returns (state, finite)."""
     ok = all_finite((loss, new.params))
-    kept = {
-        f: jax.tree.map(lambda n, o: jnp.where(ok, n, o), getattr(new, f), getattr(old, f))
-        for f in fields
-        if hasattr(new, f)
-    }
-    return new.replace(**kept), ok
+    names = [f for f in fields if hasattr(new, f)]
+    kept = jax.lax.cond(
+        ok, lambda: [getattr(new, f) for f in names], lambda: [getattr(old, f) for f in names]
+    )
+    return new.replace(**dict(zip(names, kept))), ok
 
 
 def check_finite(metrics: dict, update: int) -> None:
