@@ -10,7 +10,10 @@ size of the optimised HLO module. Nothing is cached (the persistent cache is off
     .venv/bin/python benchmarks/compile_time.py --preset cpu --algos ppo-fc,scalar
     SCALAR_TEST_OPTIMIZE=0 ...   # as the tests compile: JAX_DISABLE_MOST_OPTIMIZATIONS=1
 
-Compare two commits by running it at each, one after the other, on an idle machine.
+Compare two commits by running it at each, one after the other, on an idle machine;
+the last two columns are the shares of the machine's CPU the host stole and other
+processes used while it compiled (``scalar.experiments.cpu_meter``): compile times on a
+shared virtual machine move by a third between repeats, so read them with those.
 """
 
 from __future__ import annotations
@@ -69,17 +72,23 @@ def learner_for(name: str, env, preset: str):
 
 
 def measure(name: str, env, preset: str) -> dict:
+    from scalar.experiments.cpu_meter import CpuMeter
+
     learner, state = learner_for(name, env, preset)
+    meter = CpuMeter()
+    mark = meter.start()
     t0 = time.perf_counter()
     lowered = learner.update.lower(state)
     t1 = time.perf_counter()
     compiled = lowered.compile()
     t2 = time.perf_counter()
+    share = meter.stop(mark)  # what the host stole and other processes used meanwhile
     return {
         "algorithm": name,
         "lower_s": round(t1 - t0, 2),
         "compile_s": round(t2 - t1, 2),
         "hlo_lines": compiled.as_text().count("\n"),
+        "cpu": share.to_dict() if share else None,
     }
 
 
@@ -100,7 +109,7 @@ def main() -> None:
         f"{platform.node()}, {os.cpu_count()} CPUs, "
         f"optimisations {'off' if os.environ.get('JAX_DISABLE_MOST_OPTIMIZATIONS') else 'on'}"
     )
-    print(f"{'algorithm':12s} {'lower s':>8s} {'compile s':>10s} {'HLO lines':>10s}")
+    print(f"{'algorithm':12s} {'lower s':>8s} {'compile s':>10s} {'HLO lines':>10s} steal others")
     for name in args.algos.split(","):
         row = measure(name.strip(), env, args.preset)
         rows.append(row)

@@ -1,7 +1,6 @@
 """Run directories and self-describing checkpoints."""
 
 import json
-import os
 from dataclasses import asdict
 
 import jax
@@ -188,33 +187,25 @@ def test_run_files_of_the_wrong_kind_are_run_dir_errors(tmp_path, status, words)
         RunDir.open(run)
 
 
-def _create_in_child(path: str, go, out) -> None:
-    from scalar.experiments.rundir import RunDir, RunDirError
-
-    go.wait()
-    try:
-        RunDir.create(path, {"algo": "ppo-fc", "who": os.getpid()})
-        out.put("owner")
-    except RunDirError:
-        out.put("refused")
-
-
 def test_a_hundred_races_for_one_directory_have_one_owner_each(tmp_path):
     """Two processes create a run on the same --out at the same moment, 100 times:
-    every time exactly one owns it, the other is refused, and config.json is the owner's."""
-    import multiprocessing as mp
+    every time exactly one owns it, the other is refused, and config.json is the owner's.
+    The racers are forked from a small process of their own (``racer.py``)."""
+    import subprocess
+    import sys
+    from pathlib import Path
 
-    ctx = mp.get_context("fork")
-    for i in range(100):
-        path = tmp_path / f"race-{i}"
-        go, out = ctx.Event(), ctx.Queue()
-        racers = [ctx.Process(target=_create_in_child, args=(str(path), go, out)) for _ in "ab"]
-        for p in racers:
-            p.start()
-        go.set()
-        for p in racers:
-            p.join(30)
-        results = sorted(out.get(timeout=5) for _ in racers)
-        assert results == ["owner", "refused"], (i, results)
-        owner = json.loads((path / "config.json").read_text())["who"]
-        assert owner in {p.pid for p in racers}
+    racer = Path(__file__).with_name("racer.py")
+    done = subprocess.run(
+        [sys.executable, str(racer), str(tmp_path), "100"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    races = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(races) == 100
+    for i, race in enumerate(races):
+        assert race["said"] == ["owner", "refused"], (i, race)
+        owner = json.loads((Path(race["path"]) / "config.json").read_text())["who"]
+        assert owner in race["pids"]

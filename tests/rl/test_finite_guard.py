@@ -64,17 +64,20 @@ def test_keep_if_finite_restores_only_the_named_fields():
     assert bool(jax.jit(all_finite)((good, jnp.float32(1.0))))
 
 
-def _is_finite_ops(learner, state) -> int:
-    hlo = learner.update.lower(state).compile().as_text()
+def _is_finite_ops(update, state) -> int:
+    hlo = jax.jit(update).lower(state).compile().as_text()
     return len(re.findall(r"= \S+ is-finite\(", hlo))
 
 
-@pytest.mark.parametrize("algo", ["ppo-fc", "ppo-trxl"])
-def test_the_guard_is_computed_once_not_inlined_into_every_parameter(algo, context_bandit):
+@pytest.mark.parametrize(
+    "algo,seeds", [("ppo-fc", 0), ("ppo-trxl", 0), ("ppo-fc", 2)], ids=["fc", "trxl", "fc-vmap"]
+)
+def test_the_guard_is_computed_once_not_inlined_into_every_parameter(algo, seeds, context_bandit):
     """A select per parameter leaf, each fed by the guard's chain of ``and``s, let XLA
     copy the whole chain into every select: 65k ``and``s and 5x the compile time of a
-    tiny PPO-TRXL update. Decided once (a conditional), the optimised program checks
-    each float leaf about once."""
+    tiny PPO-TRXL update. One reduction over every float decides it once, a conditional
+    keeps or discards the update (a select per seed when seeds are vmapped), and the
+    optimised program checks each float about once."""
     n = 8
     if algo == "ppo-fc":
         cfg = PPOConfig(num_envs=n, num_steps=4, num_minibatches=2, hidden=16)
@@ -91,6 +94,11 @@ def test_the_guard_is_computed_once_not_inlined_into_every_parameter(algo, conte
             window_grad=2,
         )
         learner = PPOTRXLLearner(None, cfg, total_frames=n * 4 * 4, vec=context_bandit(n))
-    state = learner.init(jax.random.PRNGKey(0))
+    if seeds:
+        state = jax.vmap(learner.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
+        update = jax.vmap(learner._update)
+    else:
+        state, update = learner.init(jax.random.PRNGKey(0)), learner._update
     leaves = [x for x in jax.tree.leaves((state.params, state.opt_state)) if x.dtype.kind == "f"]
-    assert _is_finite_ops(learner, state) <= 2 * len(leaves) + 16
+    # once per leaf (one reduction in all when vmapped): 2,535 for 252 leaves before
+    assert _is_finite_ops(update, state) <= (16 if seeds else len(leaves) + 16)

@@ -185,14 +185,35 @@ class NonFiniteError(RuntimeError):
 def all_finite(tree: Any) -> jnp.ndarray:
     """Whether every float in ``tree`` is finite (a scalar bool)."""
     floats = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return _all_finite(floats) if floats else jnp.bool_(True)
+
+
+@jax.custom_batching.custom_vmap
+def _all_finite(floats: list) -> jnp.ndarray:
+    # per leaf, then one verdict: no copy of the floats. It has one consumer, the
+    # conditional of ``finite_or``/``keep_if_finite``.
     return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in floats]))
+
+
+@_all_finite.def_vmap
+def _all_finite_batched(axis_size: int, in_batched: tuple, floats: list):
+    # Vmapped (seeds in one program) the conditional becomes a select per leaf, and XLA
+    # copies a cheap chain of per-leaf verdicts into every one of them (65k ``and``s in
+    # a tiny PPO-TRXL update). One reduction over all the floats is not copied.
+    (batched,) = in_batched  # one flag per float, as ``floats`` is the one argument
+    rows = [
+        x.reshape(axis_size, -1) if b else jnp.broadcast_to(x.reshape(1, -1), (axis_size, x.size))
+        for x, b in zip(floats, batched, strict=True)
+    ]
+    return jnp.isfinite(jnp.concatenate(rows, axis=1)).all(axis=1), True
 
 
 def finite_or(new, old, loss: Any):
     """(``new`` if the loss and ``new``'s floats are all finite, else ``old``; finite).
 
     ``new`` and ``old`` are trees of one structure. One NaN in a shared layer would
-    reach every expert, and the checkpoint after it, so such an update never lands."""
+    reach every expert, and the checkpoint after it, so such an update never lands.
+    A conditional, not a select per leaf: the verdict is taken once."""
     ok = all_finite((loss, new))
     return jax.lax.cond(ok, lambda: new, lambda: old), ok
 
