@@ -162,3 +162,24 @@ def test_a_run_recorded_before_the_reserve_keeps_optimistic_resets(classic_env):
     assert VecEnv(classic_env, 8).reserve_size == 2  # two batches of one, at the least
     with pytest.raises(ValueError, match="reset_reserve"):
         EnvConfig(reset_reserve=-1)
+
+
+def test_learners_on_equal_envs_share_one_traced_reset(classic_env):
+    """Every learner on an equal VecEnv reuses one jitted reset: Craftax's world
+    generation is traced and lowered once a process, not once a learner."""
+    from dataclasses import replace
+
+    from scalar.algos.ppo_fc import PPOFCLearner
+    from scalar.algos.pqn import ALGORITHM as PQN
+    from scalar.envs.craftax import CraftaxEnv, EnvConfig
+    from scalar.rl.config import PPO_SMOKE
+
+    a = PPOFCLearner(classic_env, PPO_SMOKE, 10**6)
+    b = PPOFCLearner(CraftaxEnv(EnvConfig("classic")), PPO_SMOKE, 10**6)  # equal, not same
+    q = PQN.make_learner(classic_env, PQN.preset("smoke", num_envs=PPO_SMOKE.num_envs), 10**6)
+    assert a._reset_envs is b._reset_envs is q._reset_envs
+    a._reset_envs(jax.random.PRNGKey(0))
+    b._reset_envs(jax.random.PRNGKey(1))
+    assert a._reset_envs._cache_size() == 1
+    wider = PPOFCLearner(classic_env, replace(PPO_SMOKE, num_envs=2 * PPO_SMOKE.num_envs), 10**6)
+    assert wider._reset_envs is not a._reset_envs

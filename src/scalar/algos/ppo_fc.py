@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from scalar.envs.craftax import CraftaxEnv
-from scalar.envs.vec import VecEnv
+from scalar.envs.vec import VecEnv, jitted_reset
 from scalar.rl.algorithm import Algorithm, Policy, stateless
 from scalar.rl.config import PPO_CPU, PPO_PAPER, PPO_SMOKE, PPOConfig
 from scalar.rl.encoder import layout_name_for
@@ -61,7 +61,7 @@ class PPOFCLearner(PPOSkeleton):
             layout=layout_name_for(self.vec) if config.encoder == "structured" else None,
         )
         self.network = ActorCritic.from_config(self.network_config)
-        self._reset_envs = jax.jit(self.vec.reset)
+        self._reset_envs = jitted_reset(self.vec)
         super().__init__(config, total_frames)
 
     def init(self, key: jax.Array) -> LearnerState:

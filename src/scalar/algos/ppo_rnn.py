@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from scalar.algos.ppo_fc import episode_of, make_vec
+from scalar.envs.vec import jitted_reset
 from scalar.rl.algorithm import Algorithm, Policy
 from scalar.rl.config import PPO_CPU, PPO_PAPER, PPO_SMOKE, PPOConfig
 from scalar.rl.encoder import ObsDense, ObsLayout, layout_name_for, layout_named
@@ -119,7 +120,7 @@ class PPORNNLearner(PPOSkeleton):
             self.vec.obs_dim, self.vec.num_actions, config.hidden, layout
         )
         self.network = RecurrentActorCritic.from_config(self.network_config)
-        self._reset_envs = jax.jit(self.vec.reset)
+        self._reset_envs = jitted_reset(self.vec)
         super().__init__(config, total_frames)
 
     def fresh_memory(self, num_envs: int) -> Memory:

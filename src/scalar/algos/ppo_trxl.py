@@ -18,6 +18,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from scalar.algos.ppo_fc import episode_of, make_vec
+from scalar.envs.vec import jitted_reset
 from scalar.rl.algorithm import Algorithm, Policy
 from scalar.rl.config import PPOConfig
 from scalar.rl.encoder import layout_name_for
@@ -159,7 +160,7 @@ class PPOTRXLLearner(PPOSkeleton):
             config.depth,
         )
         self.network = TRXLActorCritic.from_config(self.network_config)
-        self._reset_envs = jax.jit(self.vec.reset)
+        self._reset_envs = jitted_reset(self.vec)
         super().__init__(config, total_frames)
 
     def init(self, key: jax.Array) -> LearnerState:

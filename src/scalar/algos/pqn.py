@@ -19,6 +19,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from scalar.algos.ppo_fc import episode_of, make_vec
+from scalar.envs.vec import jitted_reset
 from scalar.rl.algorithm import Algorithm, Policy, stateless
 from scalar.rl.batch_renorm import BatchRenorm
 from scalar.rl.q_learning import QPAPER_FC, QConfig, epsilon_greedy, q_lambda_targets, td_loss
@@ -126,7 +127,7 @@ class PQNLearner(QSkeleton):
         self.vec = make_vec(env, config.num_envs, vec)
         self.network_config = QNetworkConfig.of(self.vec, config)
         self.network = QNetwork.from_config(self.network_config)
-        self._reset_envs = jax.jit(self.vec.reset)
+        self._reset_envs = jitted_reset(self.vec)
         super().__init__(config, total_frames)
 
     def init(self, key: jax.Array):

@@ -22,6 +22,7 @@ from flax import struct
 
 from scalar.algos.ppo_fc import episode_of, make_vec
 from scalar.algos.pqn import Encoder, QNetworkConfig, apply_train
+from scalar.envs.vec import jitted_reset
 from scalar.rl.algorithm import Algorithm, Policy
 from scalar.rl.q_learning import QPAPER_RNN, QConfig, epsilon_greedy, q_lambda_targets, td_loss
 from scalar.rl.q_skeleton import QRollout, QSkeleton
@@ -105,7 +106,7 @@ class PQNRNNLearner(QSkeleton):
         self.vec = make_vec(env, config.num_envs, vec)
         self.network_config = QNetworkConfig.of(self.vec, config)
         self.network = RecurrentQNetwork.from_config(self.network_config)
-        self._reset_envs = jax.jit(self.vec.reset)
+        self._reset_envs = jitted_reset(self.vec)
         super().__init__(config, total_frames)
 
     def fresh_memory(self, num_envs: int) -> QMemory:

@@ -21,6 +21,7 @@ several steps of an env. Two ways to hand fresh worlds to the envs that finish:
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple
 
 import jax
@@ -324,3 +325,18 @@ __all__ = [
     "reserve_counts",
     "reset_slots",
 ]
+
+
+@functools.cache
+def _shared_reset(vec: VecEnv):
+    return jax.jit(vec.reset)
+
+
+def jitted_reset(vec: Any):
+    """``jax.jit(vec.reset)``, one for all equal VecEnvs of a process: every learner
+    built on the same env and sizes (a resumed run, a restarted skill, an evaluator, the
+    tests) reuses its trace instead of tracing and lowering Craftax's world generation
+    again. Other vectorised envs (the tests' probes) get their own."""
+    if isinstance(vec, VecEnv):
+        return _shared_reset(vec)
+    return jax.jit(vec.reset)
