@@ -113,9 +113,11 @@ def main() -> None:
     for name in args.algos.split(","):
         row = measure(name.strip(), env, args.preset)
         rows.append(row)
+        cpu = row["cpu"] or {}
+        shares = " ".join(f"{cpu[k]:5.1%}" if k in cpu else "    -" for k in ("steal", "others"))
         print(
             f"{row['algorithm']:12s} {row['lower_s']:8.2f} {row['compile_s']:10.2f} "
-            f"{row['hlo_lines']:10d}",
+            f"{row['hlo_lines']:10d} {shares}",
             flush=True,
         )
     total = sum(r["compile_s"] for r in rows)
