@@ -312,6 +312,21 @@ class VecEnv:
         )
 
 
+@functools.cache
+def _shared_reset(vec: VecEnv):
+    return jax.jit(vec.reset)
+
+
+def jitted_reset(vec: Any):
+    """``jax.jit(vec.reset)``, one for all equal VecEnvs of a process: every learner
+    built on the same env and sizes (a resumed or extended run, the tests) reuses its
+    trace instead of tracing and lowering Craftax's world generation again. Other
+    vectorised envs (the tests' probes) get their own."""
+    if isinstance(vec, VecEnv):
+        return _shared_reset(vec)
+    return jax.jit(vec.reset)
+
+
 __all__ = [
     "ResetReserve",
     "VecEnv",
@@ -324,19 +339,5 @@ __all__ = [
     "RESERVE_COUNTERS",
     "reserve_counts",
     "reset_slots",
+    "jitted_reset",
 ]
-
-
-@functools.cache
-def _shared_reset(vec: VecEnv):
-    return jax.jit(vec.reset)
-
-
-def jitted_reset(vec: Any):
-    """``jax.jit(vec.reset)``, one for all equal VecEnvs of a process: every learner
-    built on the same env and sizes (a resumed run, a restarted skill, an evaluator, the
-    tests) reuses its trace instead of tracing and lowering Craftax's world generation
-    again. Other vectorised envs (the tests' probes) get their own."""
-    if isinstance(vec, VecEnv):
-        return _shared_reset(vec)
-    return jax.jit(vec.reset)
