@@ -8,7 +8,7 @@ size of the optimised HLO module. Nothing is cached (the persistent cache is off
 
     .venv/bin/python benchmarks/compile_time.py --preset smoke
     .venv/bin/python benchmarks/compile_time.py --preset cpu --algos ppo-fc,scalar
-    SCALAR_TEST_OPTIMIZE=0 ...   # as the tests compile: JAX_DISABLE_MOST_OPTIMIZATIONS=1
+    JAX_DISABLE_MOST_OPTIMIZATIONS=1 ...   # as the tests compile (tests/conftest.py)
 
 Compare two commits by running it at each, one after the other, on an idle machine;
 the last two columns are the shares of the machine's CPU the host stole and other
@@ -25,10 +25,7 @@ import platform
 import sys
 import time
 
-if os.environ.get("SCALAR_TEST_OPTIMIZE") == "0":
-    os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
-
-import jax  # noqa: E402
+import jax
 
 SCALARS = ("scalar", "scalar-trxl")
 
@@ -39,14 +36,10 @@ def learner_for(name: str, env, preset: str):
         from scalar.algos.scalar.chain import PlanArrays
         from scalar.algos.scalar.learner import ScalarConfig, ScalarLearner
         from scalar.algos.scalar.trxl import ScalarTRXLLearner
-        from scalar.skills import load_kb
         from scalar.skills.compile import compile_skills, skill_index
+        from scalar.skills.kb import load_bundled_kb
 
-        kb = load_kb(
-            os.path.join(
-                os.path.dirname(__file__), "..", "src", "scalar", "data", "kb", "classic.json"
-            )
-        )
+        kb = load_bundled_kb("classic")
         scalar = ScalarConfig()
         if name == "scalar-trxl":
             from scalar.algos.ppo_trxl import ALGORITHM as TRXL
